@@ -1,0 +1,145 @@
+"""Command line: ``unimask eval | train | bench``.
+
+Bad arguments, unknown subcommands and bad input files exit with status 2 and one line on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+__all__ = ["main", "build_parser", "UsageError", "CliParser", "write_json_atomic", "run_cli"]
+
+
+class UsageError(Exception):
+    """Bad input the user can fix; printed as one line, exit status 2."""
+
+
+class CliParser(argparse.ArgumentParser):
+    """argparse that reports errors in one line (no usage dump) and exits with status 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def write_json_atomic(path: str | Path, data: dict) -> None:
+    """Write JSON through a temporary file and a rename, so a reader never sees half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    tmp.replace(path)
+
+
+def build_parser() -> CliParser:
+    parser = CliParser(prog="unimask", description="UNIMASK-M: train, evaluate and benchmark motion predictors.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=CliParser)
+
+    ev = sub.add_parser("eval", help="score predictors on a benchmark protocol")
+    ev.add_argument("--dataset", choices=("h36m", "cmu", "synthetic"), default="synthetic",
+                    help="h36m or cmu need --root; synthetic is the built-in motion (default)")
+    ev.add_argument("--root", type=Path, help="dataset folder, e.g. ~/datasets/mocap/h3.6m/dataset")
+    ev.add_argument("--predictor", action="append", choices=("zero-velocity", "constant-velocity", "interpolation"),
+                    help="baseline(s) to score (repeatable; default zero-velocity and constant-velocity)")
+    ev.add_argument("--checkpoint", type=Path, help="a trained model, or the name of a shipped one")
+    ev.add_argument("--task", choices=("forecast", "occluded", "completion", "inbetween"), default="forecast")
+    ev.add_argument("--occlusion", type=float, default=0.2, help="joint dropout probability (task occluded)")
+    ev.add_argument("--completion", type=float, default=0.1, help="fraction of future patches visible")
+    ev.add_argument("--transition", type=int, default=15, help="inbetween transition length [frames]")
+    ev.add_argument("--joints", type=int, help="scored joints: 32 or 22 (h36m), 38 or 25 (cmu)")
+    ev.add_argument("--seed", type=int, default=0, help="seed of the occlusion/completion masks")
+    ev.add_argument("--json", type=Path, help="write the results here")
+
+    tr = sub.add_parser("train", help="train a model from a TOML config")
+    tr.add_argument("config", type=Path, help="TOML file, e.g. configs/h36m-forecast.toml")
+    tr.add_argument("--out", type=Path, help="run folder (default: from the config)")
+    tr.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    tr.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    tr.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
+    tr.add_argument("--root", type=Path, help="dataset folder (overrides the config's data.root)")
+    tr.add_argument("--steps", type=int, help="override the number of optimisation steps")
+
+    be = sub.add_parser("bench", help="measure speed")
+    be.add_argument("what", nargs="?", choices=("model", "data"), default="model")
+    be.add_argument("--root", type=Path, help="Human3.6M folder (bench data: time to prepare training windows)")
+    be.add_argument("--presets", nargs="+", default=["tiny", "light", "base"])
+    be.add_argument("--repeats", type=int, default=50)
+    be.add_argument("--json", type=Path, help="write the results here")
+    return parser
+
+
+def _cmd_eval(args) -> None:
+    from unimask.baselines import make_baseline
+    from unimask.evaluate import EvalSpec, evaluate, format_table, load_test_sequences
+
+    if args.dataset in ("h36m", "cmu") and args.root is None:
+        raise UsageError(f"--dataset {args.dataset} needs --root DIR (the exp-map release folder)")
+    spec = EvalSpec(dataset=args.dataset, task=args.task, occlusion=args.occlusion, completion=args.completion,
+                    transition=args.transition, joints=args.joints, seed=args.seed)
+    names = args.predictor or ["zero-velocity", "constant-velocity"]
+    if args.task == "inbetween" and not args.predictor:
+        names = ["zero-velocity", "interpolation"]
+    predictors = {name: make_baseline(name) for name in names}
+    checkpoint_name = None
+    if args.checkpoint is not None:
+        from unimask.online import load_predictor
+
+        model_predictor = load_predictor(args.checkpoint, frame="benchmark")
+        predictors["model"] = model_predictor
+        checkpoint_name = model_predictor.checkpoint_name
+    sequences = load_test_sequences(args.dataset, args.root, seed=args.seed)
+    result = evaluate(spec, sequences, predictors)
+    if checkpoint_name:
+        result["rows"]["model"]["checkpoint"] = checkpoint_name
+    print(format_table(result))
+    if args.json:
+        write_json_atomic(args.json, result)
+        print(f"wrote {args.json}")
+
+
+def _cmd_train(args) -> None:
+    from unimask.train import train_from_cli
+
+    train_from_cli(args)
+
+
+def _cmd_bench(args) -> None:
+    from unimask import bench
+
+    result = bench.bench_data(args.root) if args.what == "data" else bench.bench_models(args.presets, args.repeats)
+    print(json.dumps(result, indent=2))
+    if args.json:
+        write_json_atomic(args.json, result)
+
+
+COMMANDS = {"eval": _cmd_eval, "train": _cmd_train, "bench": _cmd_bench}
+
+
+def run_cli(prog: str, commands: dict, parser: argparse.ArgumentParser, argv: list[str] | None) -> int:
+    """Parse, dispatch, and turn the user's errors into one line and exit status 2."""
+    from unimask.config import ConfigError
+    from unimask.data.expmap import DataError
+
+    args = parser.parse_args(argv)
+    warnings.formatwarning = lambda message, category, *a, **k: f"warning: {message}\n"
+    try:
+        commands[args.command](args)
+    except (UsageError, DataError, ConfigError, FileNotFoundError, ValueError, KeyError) as exc:
+        text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"{prog}: error: {text}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli("unimask", COMMANDS, build_parser(), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

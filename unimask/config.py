@@ -1,0 +1,269 @@
+"""Model configuration, presets and strict TOML loading into frozen dataclasses.
+
+``load_dataclass`` is generic: any frozen dataclass (nested ones included) can be loaded from a TOML table,
+and every mistake — an unknown key, a wrong type, a value a ``__post_init__`` rejects — is a
+:class:`ConfigError` naming the file and the dotted key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, TypeVar, Union
+
+from .skeleton import PARTITIONS
+
+__all__ = ["ConfigError", "ModelConfig", "PRESETS", "preset", "load_dataclass", "load_toml"]
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used; the message names the source file and the key."""
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture of :class:`unimask.model.UniMaskM`.
+
+    Attributes:
+        dim: token width D of the encoder and the decoder.
+        encoder_depth: transformer blocks in the encoder (0: no encoder).
+        decoder_depth: transformer blocks in the decoder (0: no decoder).
+        heads: attention heads per block (must divide ``dim``).
+        mlp_ratio: hidden width of each block's MLP, as a multiple of ``dim``.
+        dropout: dropout probability in the embeddings and the blocks.
+        partition: body-part partition of the skeleton, one of S1..S5 (see ``Skeleton.partition``).
+        use_pose_decomposition: False = one token per pose (the whole skeleton is one patch).
+        use_pose_aggregation: False = each decoded patch token is projected back to its own joints only.
+        use_dct: work on DCT coefficients along time (orthonormal DCT-II, inverted on the output).
+        use_temporal_mlp: refine the output with residual MLP blocks that mix along time (siMLPe-style).
+        temporal_mlp_depth: number of those blocks (read only when ``use_temporal_mlp``).
+        causal: a token attends only to tokens of its own and earlier frames (requires ``use_dct=False``).
+        use_emb_kin: add a learnable embedding per body part (emb_kin) to its tokens.
+        window: frames T per input window.
+        channels: values C per joint (3 for positions, 6 for 6D rotations, ...).
+    """
+
+    dim: int = 512
+    encoder_depth: int = 8
+    decoder_depth: int = 4
+    heads: int = 8
+    mlp_ratio: float = 4.0
+    dropout: float = 0.1
+    partition: str = "S3"
+    use_pose_decomposition: bool = True
+    use_pose_aggregation: bool = True
+    use_dct: bool = True
+    use_temporal_mlp: bool = True
+    temporal_mlp_depth: int = 4
+    causal: bool = False
+    use_emb_kin: bool = True
+    window: int = 35
+    channels: int = 3
+
+    def __post_init__(self) -> None:
+        positive = ("dim", "heads", "window", "channels")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("encoder_depth", "decoder_depth", "temporal_mlp_depth"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.dim % self.heads:
+            raise ValueError(f"heads ({self.heads}) must divide dim ({self.dim})")
+        if self.mlp_ratio <= 0:
+            raise ValueError(f"mlp_ratio must be > 0, got {self.mlp_ratio}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        if self.partition not in PARTITIONS:
+            raise ValueError(f"partition must be one of {', '.join(PARTITIONS)}, got {self.partition!r}")
+        if self.causal and self.use_dct:
+            raise ValueError("causal attention needs use_dct=False (DCT coefficients mix all frames)")
+
+    def replace(self, **changes: Any) -> ModelConfig:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+PRESETS: dict[str, ModelConfig] = {
+    # ≈ 41.4M parameters on the Human3.6M 22-joint skeleton, window 35, channels 3 (the paper's model).
+    "base": ModelConfig(dim=512, encoder_depth=8, decoder_depth=4, heads=8, dropout=0.1),
+    # ≈ 12.4M parameters: the paper's light variant.
+    "light": ModelConfig(dim=384, encoder_depth=4, decoder_depth=2, heads=8, dropout=0.1),
+    # Real-time on two CPU threads (≤ 5 ms per batch-1 window).
+    "tiny": ModelConfig(dim=128, encoder_depth=2, decoder_depth=2, heads=4, dropout=0.0, temporal_mlp_depth=2),
+}
+
+
+def preset(name: str, **overrides: Any) -> ModelConfig:
+    """A preset by name, with fields overridden; the error lists the valid names and fields."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown model preset {name!r}; presets: {', '.join(PRESETS)}")
+    fields = {f.name for f in dataclasses.fields(ModelConfig)}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise ConfigError(f"unknown ModelConfig field(s) {', '.join(unknown)}; fields: {', '.join(sorted(fields))}")
+    try:
+        return PRESETS[name].replace(**overrides)
+    except ValueError as err:
+        raise ConfigError(f"preset {name!r} with {overrides}: {err}") from err
+
+
+# --- strict TOML loading -----------------------------------------------------------------------------
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file (tomllib; ``tomli`` on Python 3.10, which must then be installed)."""
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover - exercised on Python 3.10 only
+        try:
+            import tomli as tomllib
+        except ImportError as err:
+            raise ImportError("reading TOML on Python 3.10 needs the 'tomli' package") from err
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: invalid TOML: {err}") from err
+
+
+def load_dataclass(cls: type[T], mapping: Mapping[str, Any], source: str, *, prefix: str = "") -> T:
+    """Build dataclass ``cls`` from a TOML table, strictly.
+
+    Fields missing from ``mapping`` keep their defaults. Nested dataclass fields take nested tables.
+    Integers are accepted for float fields; booleans are never taken for numbers.
+
+    Args:
+        cls: a dataclass type.
+        mapping: the table, e.g. ``load_toml(path)["model"]``.
+        source: where the table came from (a file name), for messages.
+        prefix: dotted key of the table itself (e.g. ``"model"``), for messages.
+
+    Raises:
+        ConfigError: unknown key (the allowed keys are listed), wrong type (the expected one is named),
+            missing required key, or a value rejected by the dataclass's own checks.
+    """
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
+    where = f"[{prefix}]" if prefix else "the top level"
+    if not isinstance(mapping, Mapping):
+        raise ConfigError(f"{source}: {where} must be a table, got {_toml_type(mapping)}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = [key for key in mapping if key not in fields]
+    if unknown:
+        raise ConfigError(f"{source}: unknown key {_dotted(prefix, unknown[0])!r} in {where}; "
+                          f"allowed keys: {', '.join(fields)}")
+    hints = typing.get_type_hints(cls)
+    kwargs: dict[str, Any] = {}
+    for name, field in fields.items():
+        key = _dotted(prefix, name)
+        if name in mapping:
+            kwargs[name] = _coerce(mapping[name], hints[name], key, source)
+        elif field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING:
+            raise ConfigError(f"{source}: missing required key {key!r}")
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError) as err:
+        raise ConfigError(f"{source}: invalid {where}: {err}") from err
+
+
+def _dotted(prefix: str, name: str) -> str:
+    return f"{prefix}.{name}" if prefix else name
+
+
+def _toml_type(value: Any) -> str:
+    names = {bool: "boolean", int: "integer", float: "float", str: "string", list: "array", dict: "table"}
+    return names.get(type(value), type(value).__name__)
+
+
+def _describe(tp: Any) -> str:
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp in (bool, int, float, str):
+        return {bool: "boolean", int: "integer", float: "float", str: "string"}[tp]
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in args)
+    if origin in (Union, types.UnionType):
+        return " or ".join(_describe(a) for a in args if a is not type(None))
+    if origin in (tuple, list):
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            return f"array of {len(args)} ({', '.join(_describe(a) for a in args)})"
+        return f"array of {_describe(args[0]) if args else 'values'}"
+    if origin is dict:
+        return f"table of {_describe(args[1])}" if args else "table"
+    if dataclasses.is_dataclass(tp):
+        return f"table ({tp.__name__})"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _coerce(value: Any, tp: Any, key: str, source: str) -> Any:
+    """Check ``value`` against annotation ``tp``; return it converted (lists → tuples, int → float)."""
+
+    def wrong() -> ConfigError:
+        return ConfigError(f"{source}: key {key!r} must be {_describe(tp)}, got {_toml_type(value)} {value!r}")
+
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is Any:
+        return value
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        raise wrong()
+    if tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        raise wrong()
+    if tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        raise wrong()
+    if tp is str:
+        if isinstance(value, str):
+            return value
+        raise wrong()
+    if origin is Literal:
+        if any(type(value) is type(a) and value == a for a in args):
+            return value
+        raise wrong()
+    if origin in (Union, types.UnionType):
+        for arm in args:
+            if arm is type(None):
+                continue
+            try:
+                return _coerce(value, arm, key, source)
+            except ConfigError:
+                continue
+        raise wrong()
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            raise wrong()
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            if len(value) != len(args):
+                raise wrong()
+            return tuple(_coerce(v, a, f"{key}[{i}]", source) for i, (v, a) in enumerate(zip(value, args)))
+        item = args[0] if args else Any
+        items = [_coerce(v, item, f"{key}[{i}]", source) for i, v in enumerate(value)]
+        return tuple(items) if origin is tuple else items
+    if origin is dict:
+        if not isinstance(value, Mapping):
+            raise wrong()
+        item = args[1] if args else Any
+        return {k: _coerce(v, item, f"{key}.{k}", source) for k, v in value.items()}
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, Mapping):
+            raise wrong()
+        return load_dataclass(tp, value, source, prefix=key)
+    if isinstance(tp, type):
+        if isinstance(value, tp):
+            return value
+        raise wrong()
+    raise ConfigError(f"{source}: key {key!r} has an annotation the loader does not support: {tp!r}")

@@ -1,0 +1,67 @@
+"""Human3.6M, exponential-map release: ``<root>/S<k>/<action>_<subaction>.txt`` at 50 Hz, 99 values per row."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from unimask.data.expmap import DataError, Frame, Sequence, expmap_to_positions, read_expmap_file, warn_missing
+from unimask.skeleton import h36m_skeleton
+
+__all__ = ["ACTIONS", "SPLITS", "RECORDED_FPS", "load_sequence", "load_split"]
+
+ACTIONS = (
+    "walking", "eating", "smoking", "discussion", "directions", "greeting", "phoning", "posing", "purchases",
+    "sitting", "sittingdown", "takingphoto", "waiting", "walkingdog", "walkingtogether",
+)
+SPLITS = {"train": ("S1", "S6", "S7", "S8", "S9"), "val": ("S11",), "test": ("S5",)}
+SUBACTIONS = (1, 2)
+RECORDED_FPS = 50.0
+VALUES_PER_ROW = 99
+
+
+def load_sequence(path: str | Path, *, sample_rate: int = 2, frame: Frame = "benchmark") -> Sequence:
+    """One file as positions [m] of the 32 joints, downsampled by ``sample_rate`` (2: 50 → 25 Hz)."""
+    path = Path(path)
+    rows = read_expmap_file(path, VALUES_PER_ROW)
+    # Integrate the root at the recorded rate, then downsample, so the world trajectory is exact.
+    positions = expmap_to_positions(rows, h36m_skeleton(32), frame)[::sample_rate]
+    action, _, sub = path.stem.rpartition("_")
+    return Sequence(path.parent.name, action, int(sub), positions, RECORDED_FPS / sample_rate, frame, path)
+
+
+def load_split(
+    root: str | Path,
+    split: str,
+    *,
+    actions: tuple[str, ...] | None = None,
+    sample_rate: int = 2,
+    frame: Frame = "benchmark",
+) -> list[Sequence]:
+    """All takes of a split's subjects; missing takes are warned about by name.
+
+    Raises:
+        DataError: the folder does not exist or holds none of the split's files.
+    """
+    root = Path(root).expanduser()
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; expected one of {', '.join(SPLITS)}")
+    actions = ACTIONS if actions is None else actions
+    unknown = [a for a in actions if a not in ACTIONS]
+    if unknown:
+        raise ValueError(f"unknown Human3.6M action(s) {unknown}; expected some of {', '.join(ACTIONS)}")
+    if not root.is_dir():
+        raise DataError(f"{root}: no such folder; expected the exp-map release with S1, S5, ... inside")
+    sequences = []
+    for subject in SPLITS[split]:
+        for action in actions:
+            for sub in SUBACTIONS:
+                path = root / subject / f"{action}_{sub}.txt"
+                if path.is_file():
+                    sequences.append(load_sequence(path, sample_rate=sample_rate, frame=frame))
+                else:
+                    warn_missing(path, f"take {subject}/{action}_{sub}")
+    if not sequences:
+        raise DataError(
+            f"{root}: no Human3.6M files for split {split!r} (expected e.g. {root / SPLITS[split][0] / 'walking_1.txt'})"
+        )
+    return sequences

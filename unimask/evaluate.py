@@ -1,0 +1,199 @@
+"""Protocol evaluation: every predictor scored on the same windows and masks in one run.
+
+Tasks (all on protocol test windows, positions in mm, predicted joints only fed to the predictors):
+- forecast: observe ``t_obs`` frames, predict ``t_pred``; MPJPE at 80 … 1000 ms.
+- occluded: as forecast, each observed joint hidden with probability ``occlusion``.
+- completion: as forecast, a fraction ``completion`` of the future patches visible.
+- inbetween: ``t_obs`` past frames and one keyframe ``transition`` frames later; mean MPJPE over the
+  transition frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from unimask import masks
+from unimask.baselines import Predictor
+from unimask.data import cmu, h36m
+from unimask.data.expmap import Sequence
+from unimask.data.windows import PROTOCOL_CONTEXT, protocol_windows
+from unimask.metrics import HORIZONS_MS, horizon_frames, mpjpe_at, per_frame_mpjpe
+from unimask.skeleton import Skeleton, cmu_skeleton, h36m_skeleton, twins
+
+__all__ = ["TASKS", "DATASETS", "EvalSpec", "evaluate", "expand_to_full", "load_test_sequences"]
+
+TASKS = ("forecast", "occluded", "completion", "inbetween")
+DATASETS = ("h36m", "cmu", "synthetic")
+_FULL_JOINTS = {"h36m": 32, "cmu": 38, "synthetic": 32}
+
+
+@dataclass(frozen=True)
+class EvalSpec:
+    """What to evaluate. Frame counts at the dataset's 25 Hz."""
+
+    dataset: str = "h36m"
+    task: str = "forecast"
+    t_obs: int = 10
+    t_pred: int = 25
+    occlusion: float = 0.2
+    completion: float = 0.1
+    transition: int = 15
+    joints: int | None = None  # scored joints: the full skeleton (default) or only the predicted ones
+    seed: int = 0
+    fps: float = 25.0
+
+    def __post_init__(self) -> None:
+        if self.dataset not in DATASETS:
+            raise ValueError(f"unknown dataset {self.dataset!r}; expected one of {', '.join(DATASETS)}")
+        if self.task not in TASKS:
+            raise ValueError(f"unknown task {self.task!r}; expected one of {', '.join(TASKS)}")
+        if not 0.0 <= self.occlusion <= 1.0 or not 0.0 <= self.completion <= 1.0:
+            raise ValueError("occlusion and completion are probabilities in [0, 1]")
+        if self.t_obs > PROTOCOL_CONTEXT:
+            raise ValueError(f"t_obs {self.t_obs} exceeds the protocol context of {PROTOCOL_CONTEXT} frames")
+
+
+def dataset_skeleton(dataset: str, joints: int | None = None) -> Skeleton:
+    """The predicted-joint skeleton of a dataset; ``joints`` is accepted as the full or predicted count."""
+    if dataset == "cmu":
+        return cmu_skeleton()
+    return h36m_skeleton(22)
+
+
+def scored_joints(spec: EvalSpec, skeleton: Skeleton) -> list[int]:
+    full = _FULL_JOINTS[spec.dataset]
+    if spec.joints in (None, full):
+        return list(range(full))
+    if spec.joints == skeleton.num_predicted:
+        return list(skeleton.predicted)
+    raise ValueError(f"--joints for {spec.dataset} must be {full} or {skeleton.num_predicted}, got {spec.joints}")
+
+
+def load_test_sequences(dataset: str, root: str | Path | None, seed: int = 0) -> list[Sequence]:
+    """The test split in the benchmark frame (built-in synthetic motion needs no root)."""
+    if dataset == "h36m":
+        return h36m.load_split(root, "test")
+    if dataset == "cmu":
+        return cmu.load_split(root, "test")
+    from unimask.data.synthetic import benchmark_sequences
+
+    return benchmark_sequences(seed=seed)
+
+
+def expand_to_full(pred: np.ndarray, truth_full: np.ndarray, skeleton: Skeleton, last_observed: int) -> np.ndarray:
+    """Predicted joints → the full skeleton: twins copied from their predicted twin, joints that never move
+    in the benchmark frame taken from the last observed frame (they are constant, so exact)."""
+    full = np.repeat(truth_full[:, last_observed : last_observed + 1], pred.shape[1], axis=1).copy()
+    full[:, :, list(skeleton.predicted)] = pred
+    for j, twin in twins(skeleton).items():
+        full[:, :, j] = full[:, :, twin]
+    return full
+
+
+def _task_mask(spec: EvalSpec, batch: int, num_frames: int, skeleton: Skeleton, generator) -> torch.Tensor:
+    num_joints = skeleton.num_predicted
+    if spec.task == "inbetween":
+        return masks.inbetween_mask(batch, spec.t_obs, spec.transition, num_joints)
+    visible = masks.forecast_mask(batch, spec.t_obs, spec.t_pred, num_joints)
+    if spec.task == "occluded":
+        visible = masks.joint_dropout(visible, spec.occlusion, generator)
+    if spec.task == "completion":
+        visible = masks.completion_mask(batch, spec.t_obs, spec.t_pred, skeleton.partition("S3"), spec.completion,
+                                        generator=generator)
+    return visible
+
+
+def _window_slice(spec: EvalSpec) -> slice:
+    start = PROTOCOL_CONTEXT - spec.t_obs
+    if spec.task == "inbetween":
+        return slice(start, start + spec.t_obs + spec.transition + 1)
+    return slice(start, PROTOCOL_CONTEXT + spec.t_pred)
+
+
+def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Predictor],
+             batch_size: int = 512) -> dict:
+    """Score every predictor on the same windows and masks.
+
+    Returns:
+        The results JSON: dataset, task, horizons, actions, window count and a row per predictor with the
+        average over actions and the per-action errors [mm].
+    """
+    skeleton = dataset_skeleton(spec.dataset)
+    joints = scored_joints(spec, skeleton)
+    window = _window_slice(spec)
+    length = max(PROTOCOL_CONTEXT + spec.t_pred, window.stop)
+    per_action = {name: {} for name in predictors}
+    generator = torch.Generator().manual_seed(spec.seed)
+    total = 0
+    for action in protocol_windows(_protocol_of(spec.dataset), sequences, length):
+        truth = action.windows[:, window] * 1000.0  # (N, T, J_full, 3) [mm]
+        visible = _task_mask(spec, len(truth), truth.shape[1], skeleton, generator)
+        x = torch.from_numpy(truth[:, :, list(skeleton.predicted)]).float()
+        total += len(truth)
+        past_only = visible.clone()
+        past_only[:, spec.t_obs :] = False
+        for name, predictor in predictors.items():
+            seen = visible if getattr(predictor, "uses_future", True) else past_only
+            pred = _predict_batched(predictor, x, seen, batch_size)
+            full = expand_to_full(pred, truth, skeleton, spec.t_obs - 1)
+            per_action[name][action.action] = _score(spec, full[:, :, joints], truth[:, :, joints])
+    actions = list(next(iter(per_action.values())).keys())
+    result = {
+        "dataset": spec.dataset,
+        "task": spec.task,
+        "actions": actions,
+        "windows": total,
+        "rows": {
+            name: {"average": np.mean([rows[a] for a in actions], 0).round(2).tolist(),
+                   "per_action": {a: np.round(rows[a], 2).tolist() for a in actions}}
+            for name, rows in per_action.items()
+        },
+    }
+    key = "transition_frames" if spec.task == "inbetween" else "horizons_ms"
+    result = {key: [spec.transition] if spec.task == "inbetween" else list(HORIZONS_MS), **result}
+    extra = {"occluded": {"occlusion": spec.occlusion}, "completion": {"completion_visible": spec.completion}}
+    result.update(extra.get(spec.task, {}))
+    result["joints"] = len(joints)
+    return result
+
+
+def _protocol_of(dataset: str) -> str:
+    return "cmu" if dataset == "cmu" else "h36m"
+
+
+@torch.no_grad()
+def _predict_batched(predictor: Predictor, x: torch.Tensor, visible: torch.Tensor, batch_size: int) -> np.ndarray:
+    outs = [predictor(x[i : i + batch_size], visible[i : i + batch_size]) for i in range(0, len(x), batch_size)]
+    pred = torch.cat(outs).double().numpy()
+    if not np.isfinite(pred).all():
+        raise ValueError(f"predictor {getattr(predictor, 'name', predictor)!r} returned non-finite values")
+    return pred
+
+
+def _score(spec: EvalSpec, pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    if spec.task == "inbetween":
+        frames = slice(spec.t_obs, spec.t_obs + spec.transition)
+        return np.array([per_frame_mpjpe(pred[:, frames], truth[:, frames]).mean()])
+    future = slice(spec.t_obs, spec.t_obs + spec.t_pred)
+    return mpjpe_at(pred[:, future], truth[:, future], horizon_frames(HORIZONS_MS, spec.fps))
+
+
+def format_table(result: dict) -> str:
+    """The results as a text table: one block per predictor, a row per action and the average [mm]."""
+    columns = result.get("horizons_ms") or result["transition_frames"]
+    unit = "ms" if "horizons_ms" in result else "frames"
+    head = f"{'':<18}" + "".join(f"{c:>9}" for c in columns) + f"   ({unit})"
+    lines = [
+        f"{result['dataset']} · task {result['task']} · {len(result['actions'])} actions · {result['windows']} windows"
+        f" · {result['joints']} joints · MPJPE [mm]",
+        f"actions: {', '.join(result['actions'])}",
+    ]
+    for name, row in result["rows"].items():
+        lines += ["", f"{name}" + (f" ({row['checkpoint']})" if "checkpoint" in row else ""), head]
+        lines += [f"  {a:<16}" + "".join(f"{v:9.1f}" for v in vals) for a, vals in row["per_action"].items()]
+        lines.append(f"  {'average':<16}" + "".join(f"{v:9.1f}" for v in row["average"]))
+    return "\n".join(lines)

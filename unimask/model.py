@@ -1,0 +1,298 @@
+"""UNIMASK-M: one masked autoencoder over body-part tokens (Mascaro, Ahn & Lee, AAAI 2024).
+
+Pipeline of :meth:`UniMaskM.forward` (shapes: B windows, T frames, J predicted joints, C channels,
+L body-part patches, D token width)::
+
+    x (B,T,J,C), visible (B,T,J)  ── normalise ── X_fill = fill_missing(·)    X_ref = reference_motion(·)
+      └─ DCT along T (optional) ── patchify: L × (B,T,J_l·C) ── embed: one Linear per patch → (B,T·L,D)
+         + emb_mix = sinusoidal emb_pos(t) + emb_kin(l) + emb_mask · [token hidden]
+      └─ forward_encoder ── forward_decoder (+ emb_mix again) ── aggregate → (B,T,J,C) delta
+      └─ Temporal-MLP (optional) ── + X_ref ── inverse DCT ── de-normalise ──► prediction (B,T,J,C)
+
+The paper's Eq. 1: ``Y = f(X_fill) + X_ref``. Tokens are ordered frame-major: token ``t·L + l`` is patch
+``l`` of frame (or DCT coefficient) ``t``. A token is visible only if all its joints are visible in that
+frame; hidden tokens stay in the encoder carrying filled values and get ``emb_mask`` added.
+Masks follow :mod:`unimask.masks`: True = visible.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal, NamedTuple
+
+import torch
+from torch import nn
+
+from .config import ModelConfig
+from .fill import fill_missing, reference_motion
+from .skeleton import Skeleton
+
+__all__ = ["UniMaskM", "LossResult", "Embedded", "TemporalMLP", "dct_matrix", "sinusoidal_embedding"]
+
+
+def dct_matrix(n: int, *, dtype: torch.dtype = torch.float32, device: torch.device | str | None = None) -> torch.Tensor:
+    """Orthonormal DCT-II matrix (n, n): ``coefficients = D @ signal``, ``signal = D.T @ coefficients``."""
+    k = torch.arange(n, dtype=torch.float64).unsqueeze(1)
+    t = torch.arange(n, dtype=torch.float64).unsqueeze(0)
+    d = torch.cos(math.pi * (2 * t + 1) * k / (2 * n)) * math.sqrt(2.0 / n)
+    d[0] /= math.sqrt(2.0)
+    return d.to(dtype=dtype, device=device)
+
+
+def sinusoidal_embedding(positions: int, dim: int) -> torch.Tensor:
+    """(positions, dim) sine/cosine position embedding of the Transformer (sin in even, cos in odd columns)."""
+    pos = torch.arange(positions, dtype=torch.float64).unsqueeze(1)
+    freq = torch.exp(-math.log(10000.0) * torch.arange(0, dim, 2, dtype=torch.float64) / dim)
+    emb = torch.zeros(positions, dim + dim % 2, dtype=torch.float64)
+    emb[:, 0::2] = torch.sin(pos * freq)
+    emb[:, 1::2] = torch.cos(pos * freq)
+    return emb[:, :dim].float()
+
+
+class Embedded(NamedTuple):
+    """Output of :meth:`UniMaskM.embed`: ``tokens`` (B, T·L, D) with emb_mix added, and ``emb_mix`` itself."""
+
+    tokens: torch.Tensor
+    emb_mix: torch.Tensor
+
+
+class LossResult(NamedTuple):
+    """Output of :meth:`UniMaskM.forward_loss`: scalar ``loss`` (input units) and ``pred`` (B, T, J, C)."""
+
+    loss: torch.Tensor
+    pred: torch.Tensor
+
+
+class TemporalMLP(nn.Module):
+    """siMLPe-style refinement: residual blocks ``y ← y + LayerNorm(W_t y)`` mixing along time only.
+
+    The LayerNorm gains start at zero, so every block starts as the identity. With ``causal`` the time
+    mixing is lower-triangular (frame t reads frames ≤ t).
+    """
+
+    def __init__(self, frames: int, features: int, depth: int, causal: bool) -> None:
+        super().__init__()
+        self.mix = nn.ModuleList(nn.Linear(frames, frames) for _ in range(depth))
+        self.norm = nn.ModuleList(nn.LayerNorm(features) for _ in range(depth))
+        for norm in self.norm:
+            nn.init.zeros_(norm.weight)
+        self.register_buffer("time_mask", torch.ones(frames, frames).tril() if causal else None, persistent=False)
+
+    def forward(self, y: torch.Tensor) -> torch.Tensor:
+        """(B, T, F) → (B, T, F)."""
+        for mix, norm in zip(self.mix, self.norm):
+            weight = mix.weight if self.time_mask is None else mix.weight * self.time_mask
+            z = torch.einsum("st,btf->bsf", weight, y) + mix.bias.view(1, -1, 1)
+            y = y + norm(z)
+        return y
+
+
+def _transformer(cfg: ModelConfig, depth: int) -> nn.TransformerEncoder | None:
+    """Pre-norm ViT blocks (self-attention + MLP) with a final LayerNorm; None for depth 0."""
+    if depth == 0:
+        return None
+    block = nn.TransformerEncoderLayer(
+        d_model=cfg.dim, nhead=cfg.heads, dim_feedforward=round(cfg.dim * cfg.mlp_ratio), dropout=cfg.dropout,
+        activation="gelu", batch_first=True, norm_first=True,
+    )
+    return nn.TransformerEncoder(block, depth, norm=nn.LayerNorm(cfg.dim), enable_nested_tensor=False)
+
+
+class UniMaskM(nn.Module):
+    """UNIMASK-M over the predicted joints of ``skeleton``.
+
+    Args:
+        config: architecture; ``config.window`` and ``config.channels`` fix the input's T and C.
+        skeleton: gives J = ``skeleton.num_predicted`` and the body-part partition.
+    """
+
+    def __init__(self, config: ModelConfig, skeleton: Skeleton) -> None:
+        super().__init__()
+        self.config, self.skeleton = config, skeleton
+        J, C, T, D = skeleton.num_predicted, config.channels, config.window, config.dim
+        if config.use_pose_decomposition:
+            self.patches = skeleton.partition(config.partition)
+        else:
+            self.patches = (("pose", tuple(range(J))),)
+        L = len(self.patches)
+        self.patch_sizes = [len(joints) for _, joints in self.patches]
+        order = torch.tensor([j for _, joints in self.patches for j in joints])
+        self.register_buffer("patch_order", order, persistent=False)  # patch-ordered position → joint
+        self.register_buffer("patch_inverse", order.argsort(), persistent=False)
+        self.patch_embed = nn.ModuleList(nn.Linear(n * C, D) for n in self.patch_sizes)
+
+        self.register_buffer("emb_pos", sinusoidal_embedding(T, D).view(T, 1, D), persistent=False)
+        self.emb_kin = nn.Parameter(torch.zeros(L, D)) if config.use_emb_kin else None
+        self.emb_mask = nn.Parameter(torch.zeros(D))
+        self.embed_dropout = nn.Dropout(config.dropout)
+        self.encoder = _transformer(config, config.encoder_depth)
+        self.decoder = _transformer(config, config.decoder_depth)
+        frame_of_token = torch.arange(T * L) // L
+        causal_mask = frame_of_token.unsqueeze(0) > frame_of_token.unsqueeze(1)  # True = may not attend
+        self.register_buffer("attn_mask", causal_mask if config.causal else None, persistent=False)
+
+        if config.use_pose_aggregation:
+            self.aggregation = nn.Sequential(nn.Linear(L * D, D), nn.GELU(), nn.Linear(D, D), nn.GELU())
+            self.head = nn.Linear(D, J * C)
+            self.patch_heads = None
+        else:
+            self.aggregation, self.head = None, None
+            self.patch_heads = nn.ModuleList(nn.Linear(D, n * C) for n in self.patch_sizes)
+        self.temporal_mlp = (TemporalMLP(T, J * C, config.temporal_mlp_depth, config.causal)
+                             if config.use_temporal_mlp else None)
+        self.register_buffer("dct", dct_matrix(T) if config.use_dct else None, persistent=False)
+        self.register_buffer("data_mean", torch.zeros(J, C))
+        self.register_buffer("data_std", torch.ones(J, C))
+        self._init_weights()
+
+    def _init_weights(self) -> None:
+        for module in self.modules():
+            if isinstance(module, nn.Linear):
+                nn.init.xavier_uniform_(module.weight)
+                nn.init.zeros_(module.bias)
+        for param in (self.emb_kin, self.emb_mask):
+            if param is not None:
+                nn.init.normal_(param, std=0.02)
+        for head in [self.head] if self.head is not None else self.patch_heads:
+            nn.init.zeros_(head.weight)  # the untrained model predicts X_ref
+
+    # --- sizes, normalisation ------------------------------------------------------------------------
+
+    @property
+    def num_patches(self) -> int:
+        return len(self.patches)
+
+    def num_parameters(self, trainable_only: bool = True) -> int:
+        """Number of (trainable) parameters."""
+        return sum(p.numel() for p in self.parameters() if p.requires_grad or not trainable_only)
+
+    def set_normalisation(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """Statistics of the data in input units: (C,) or (J, C) each; std must be > 0."""
+        shape = tuple(self.data_mean.shape)
+        mean, std = torch.as_tensor(mean, dtype=torch.float32), torch.as_tensor(std, dtype=torch.float32)
+        for name, value in (("mean", mean), ("std", std)):
+            if value.shape not in (shape[1:], shape):
+                raise ValueError(f"{name} must be (C,) = {shape[1:]} or (J, C) = {shape}, got {tuple(value.shape)}")
+        if not bool((std > 0).all()) or not bool(torch.isfinite(mean).all()):
+            raise ValueError("std must be > 0 and mean finite")
+        self.data_mean.copy_(mean.expand(shape))
+        self.data_std.copy_(std.expand(shape))
+
+    # --- stages --------------------------------------------------------------------------------------
+
+    def patchify(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """(B, T, J, C) → L tensors (B, T, J_l·C), one per body-part patch."""
+        grouped = x.index_select(2, self.patch_order)
+        return tuple(part.flatten(2) for part in grouped.split(self.patch_sizes, dim=2))
+
+    def unpatchify(self, parts: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        """L tensors (B, T, J_l·C) → (B, T, J, C); inverse of :meth:`patchify`."""
+        B, T = parts[0].shape[:2]
+        C = self.config.channels
+        grouped = torch.cat([p.reshape(B, T, n, C) for p, n in zip(parts, self.patch_sizes)], dim=2)
+        return grouped.index_select(2, self.patch_inverse)
+
+    def token_visibility(self, visible: torch.Tensor) -> torch.Tensor:
+        """(B, T, J) bool → (B, T, L) bool: a patch is visible in a frame only if all its joints are."""
+        grouped = visible.index_select(2, self.patch_order).split(self.patch_sizes, dim=2)
+        return torch.stack([g.all(dim=2) for g in grouped], dim=2)
+
+    def embed(self, parts: tuple[torch.Tensor, ...], token_visible: torch.Tensor) -> Embedded:
+        """Patch embeddings plus the mixed embeddings emb_mix = emb_pos + emb_kin + emb_mask · hidden.
+
+        With DCT on, token t is coefficient t, and the hidden indicator is transformed by the same DCT:
+        emb_mask is added in the time domain and the sum carried into the coefficient domain.
+
+        Args:
+            parts: L tensors (B, T, J_l·C) from :meth:`patchify` (DCT coefficients when ``use_dct``).
+            token_visible: (B, T, L) bool, per frame.
+
+        Returns:
+            Embedded(tokens (B, T·L, D), emb_mix (B, T·L, D)).
+        """
+        tokens = torch.stack([proj(p) for proj, p in zip(self.patch_embed, parts)], dim=2)  # (B, T, L, D)
+        hidden = (~token_visible).to(tokens.dtype)  # (B, T, L)
+        if self.dct is not None:
+            hidden = torch.einsum("kt,btl->bkl", self.dct, hidden)
+        emb_mix = self.emb_pos + hidden.unsqueeze(-1) * self.emb_mask  # (B, T, L, D)
+        if self.emb_kin is not None:
+            emb_mix = emb_mix + self.emb_kin
+        return Embedded((tokens + emb_mix).flatten(1, 2), emb_mix.flatten(1, 2))
+
+    def forward_encoder(self, tokens: torch.Tensor) -> torch.Tensor:
+        """(B, T·L, D) → (B, T·L, D); identity without an encoder."""
+        tokens = self.embed_dropout(tokens)
+        return tokens if self.encoder is None else self.encoder(tokens, mask=self.attn_mask)
+
+    def forward_decoder(self, latent: torch.Tensor, emb_mix: torch.Tensor) -> torch.Tensor:
+        """(B, T·L, D) latent, re-informed by the shared emb_mix → (B, T·L, D); identity without a decoder."""
+        return latent if self.decoder is None else self.decoder(latent + emb_mix, mask=self.attn_mask)
+
+    def aggregate(self, decoded: torch.Tensor) -> torch.Tensor:
+        """(B, T·L, D) → (B, T, J, C) delta. Pose Aggregation fuses a frame's L tokens into one pose;
+        without it each patch token is projected back to its own joints."""
+        B = decoded.shape[0]
+        T, J, C = self.config.window, self.skeleton.num_predicted, self.config.channels
+        per_frame = decoded.view(B, T, self.num_patches, -1)  # (B, T, L, D)
+        if self.aggregation is not None:
+            return self.head(self.aggregation(per_frame.flatten(2))).view(B, T, J, C)
+        return self.unpatchify(tuple(head(per_frame[:, :, i]) for i, head in enumerate(self.patch_heads)))
+
+    def forward(self, x: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+        """Reconstruct every entry of a window from its visible entries.
+
+        Args:
+            x: (B, T, J, C) motion in input units; hidden entries are never read (they may be NaN).
+            visible: (B, T, J) bool, True = observed.
+
+        Returns:
+            (B, T, J, C) prediction in input units.
+        """
+        self._check_inputs(x, visible)
+        x_fill = fill_missing((x - self.data_mean) / self.data_std, visible)
+        x_ref = reference_motion(x_fill, visible)
+        tokens, emb_mix = self.embed(self.patchify(self._to_coefficients(x_fill)), self.token_visibility(visible))
+        delta = self.aggregate(self.forward_decoder(self.forward_encoder(tokens), emb_mix))  # (B, T, J, C)
+        if self.temporal_mlp is not None:
+            delta = self.temporal_mlp(delta.flatten(2)).view_as(delta)
+        y = self._to_frames(delta + self._to_coefficients(x_ref))
+        return y * self.data_std + self.data_mean
+
+    def forward_loss(
+        self, x: torch.Tensor, visible: torch.Tensor, loss_on: Literal["hidden", "all"] = "hidden"
+    ) -> LossResult:
+        """Mean per-joint L2 error (MPJPE-style, input units) on the hidden entries, or on all entries.
+
+        Args:
+            x: (B, T, J, C) ground truth (complete).
+            visible: (B, T, J) bool, True = given to the model.
+            loss_on: "hidden" (entries to predict; 0 if there are none) or "all".
+        """
+        if loss_on not in ("hidden", "all"):
+            raise ValueError(f"loss_on must be 'hidden' or 'all', got {loss_on!r}")
+        pred = self(x, visible)
+        err = torch.linalg.vector_norm(pred - x, dim=-1)  # (B, T, J)
+        if loss_on == "all":
+            return LossResult(err.mean(), pred)
+        hidden = ~visible
+        loss = torch.where(hidden, err, torch.zeros((), dtype=err.dtype, device=err.device)).sum()
+        return LossResult(loss / hidden.sum().clamp(min=1), pred)
+
+    # --- helpers -------------------------------------------------------------------------------------
+
+    def _to_coefficients(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, T, J, C) frames → DCT coefficients along T (identity without DCT)."""
+        return x if self.dct is None else torch.einsum("kt,btjc->bkjc", self.dct, x)
+
+    def _to_frames(self, y: torch.Tensor) -> torch.Tensor:
+        """(B, T, J, C) DCT coefficients → frames (identity without DCT)."""
+        return y if self.dct is None else torch.einsum("kt,bkjc->btjc", self.dct, y)
+
+    def _check_inputs(self, x: torch.Tensor, visible: torch.Tensor) -> None:
+        expected = (self.config.window, self.skeleton.num_predicted, self.config.channels)
+        if x.ndim != 4 or tuple(x.shape[1:]) != expected:
+            raise ValueError(f"x must be (B, T, J, C) with (T, J, C) = {expected} (window, predicted joints of "
+                             f"{self.skeleton.name!r}, channels), got {tuple(x.shape)}")
+        if visible.shape != x.shape[:3] or visible.dtype != torch.bool:
+            raise ValueError(f"visible must be a bool tensor {tuple(x.shape[:3])}, got {visible.dtype} "
+                             f"{tuple(visible.shape)}")
