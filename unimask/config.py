@@ -44,14 +44,15 @@ class ModelConfig:
         use_dct: work on DCT coefficients along time (orthonormal DCT-II, inverted on the output).
         use_temporal_mlp: refine the output with residual MLP blocks that mix along time (siMLPe-style).
         temporal_mlp_depth: number of those blocks (read only when ``use_temporal_mlp``).
-        causal: a token attends only to tokens of its own and earlier frames (requires ``use_dct=False``).
+        causal: a token attends only to tokens of its own and earlier frames, and the Temporal-MLP mixes
+            only earlier frames into later ones (requires ``use_dct=False``; X_fill still interpolates gaps).
         use_emb_kin: add a learnable embedding per body part (emb_kin) to its tokens.
         window: frames T per input window.
         channels: values C per joint (3 for positions, 6 for 6D rotations, ...).
     """
 
     dim: int = 512
-    encoder_depth: int = 8
+    encoder_depth: int = 9
     decoder_depth: int = 4
     heads: int = 8
     mlp_ratio: float = 4.0
@@ -92,12 +93,22 @@ class ModelConfig:
 
 
 PRESETS: dict[str, ModelConfig] = {
-    # ≈ 41.4M parameters on the Human3.6M 22-joint skeleton, window 35, channels 3 (the paper's model).
-    "base": ModelConfig(dim=512, encoder_depth=8, decoder_depth=4, heads=8, dropout=0.1),
-    # ≈ 12.4M parameters: the paper's light variant.
+    # Parameter counts on the Human3.6M 22-joint skeleton, window 35, channels 3, partition S3.
+    # The paper's model, 41.4M: here 42.6M.
+    "base": ModelConfig(dim=512, encoder_depth=9, decoder_depth=4, heads=8, dropout=0.1),
+    # The paper's light variant, 12.4M: here 11.6M.
     "light": ModelConfig(dim=384, encoder_depth=4, decoder_depth=2, heads=8, dropout=0.1),
-    # Real-time on two CPU threads (≤ 5 ms per batch-1 window).
-    "tiny": ModelConfig(dim=128, encoder_depth=2, decoder_depth=2, heads=4, dropout=0.0, temporal_mlp_depth=2),
+    # Real-time on two CPU threads: batch-1 forward (35 frames, 22 joints, S3) median ≈ 3.5 ms against a
+    # 5 ms limit (mlp_ratio 4 would take ≈ 4.0-4.4 ms); 0.65M. Measured with torch.set_num_threads(2),
+    # torch.inference_mode(), 30 warm-up calls, median of 300:
+    #   python -c "import torch,time;from unimask.config import preset;from unimask.model import UniMaskM;
+    #   from unimask.skeleton import h36m_skeleton as h;torch.set_num_threads(2);m=UniMaskM(preset('tiny'),h()).eval();
+    #   x=torch.randn(1,35,22,3);v=torch.ones(1,35,22,dtype=torch.bool);v[:,10:]=False;ts=[]
+    #   with torch.inference_mode():
+    #    for i in range(330):t=time.perf_counter();m(x,v);ts.append(time.perf_counter()-t)
+    #   print(sorted(ts[30:])[150]*1e3,'ms')"
+    "tiny": ModelConfig(dim=128, encoder_depth=2, decoder_depth=2, heads=4, mlp_ratio=2.0, dropout=0.0,
+                        temporal_mlp_depth=2),
 }
 
 

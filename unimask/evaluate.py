@@ -130,7 +130,7 @@ def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Pr
     generator = torch.Generator().manual_seed(spec.seed)
     total = 0
     for action in protocol_windows(_protocol_of(spec.dataset), sequences, length):
-        truth = action.windows[:, window] * 1000.0  # (N, T, J_full, 3) [mm]
+        truth = action.windows[:, window]  # (N, T, J_full, 3) [m]; predictors work in metres
         visible = _task_mask(spec, len(truth), truth.shape[1], skeleton, generator)
         x = torch.from_numpy(truth[:, :, list(skeleton.predicted)]).float()
         total += len(truth)
@@ -140,7 +140,7 @@ def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Pr
             seen = visible if getattr(predictor, "uses_future", True) else past_only
             pred = _predict_batched(predictor, x, seen, batch_size)
             full = expand_to_full(pred, truth, skeleton, spec.t_obs - 1)
-            per_action[name][action.action] = _score(spec, full[:, :, joints], truth[:, :, joints])
+            per_action[name][action.action] = _score(spec, full[:, :, joints], truth[:, :, joints]) * 1000.0  # mm
     actions = list(next(iter(per_action.values())).keys())
     result = {
         "dataset": spec.dataset,

@@ -21,6 +21,7 @@ import math
 from typing import Literal, NamedTuple
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from .config import ModelConfig
@@ -87,15 +88,51 @@ class TemporalMLP(nn.Module):
         return y
 
 
-def _transformer(cfg: ModelConfig, depth: int) -> nn.TransformerEncoder | None:
+class Block(nn.Module):
+    """Pre-norm ViT block: x + Attn(LN(x)), then x + MLP(LN(x)).
+
+    Written out rather than nn.TransformerEncoderLayer: its packed q/k/v selection costs a full-size
+    zero-fill and copy per projection in the backward pass on the CPU (about a third of a training step).
+    """
+
+    def __init__(self, dim: int, heads: int, mlp_ratio: float, dropout: float) -> None:
+        super().__init__()
+        hidden = round(dim * mlp_ratio)
+        self.heads, self.dropout = heads, dropout
+        self.norm1, self.norm2 = nn.LayerNorm(dim), nn.LayerNorm(dim)
+        self.qkv = nn.Linear(dim, 3 * dim)
+        self.proj = nn.Linear(dim, dim)
+        self.mlp = nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Dropout(dropout), nn.Linear(hidden, dim),
+                                 nn.Dropout(dropout))
+        self.proj_dropout = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor, may_attend: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, N, D) → (B, N, D); ``may_attend`` (N, N) bool, True = query may attend to key."""
+        B, N, D = x.shape
+        q, k, v = self.qkv(self.norm1(x)).view(B, N, 3, self.heads, D // self.heads).permute(2, 0, 3, 1, 4).unbind(0)
+        attended = F.scaled_dot_product_attention(q, k, v, attn_mask=may_attend,
+                                                  dropout_p=self.dropout if self.training else 0.0)
+        x = x + self.proj_dropout(self.proj(attended.transpose(1, 2).reshape(B, N, D)))
+        return x + self.mlp(self.norm2(x))
+
+
+class Transformer(nn.Module):
+    """A stack of :class:`Block` with a final LayerNorm."""
+
+    def __init__(self, cfg: ModelConfig, depth: int) -> None:
+        super().__init__()
+        self.blocks = nn.ModuleList(Block(cfg.dim, cfg.heads, cfg.mlp_ratio, cfg.dropout) for _ in range(depth))
+        self.norm = nn.LayerNorm(cfg.dim)
+
+    def forward(self, x: torch.Tensor, may_attend: torch.Tensor | None = None) -> torch.Tensor:
+        for block in self.blocks:
+            x = block(x, may_attend)
+        return self.norm(x)
+
+
+def _transformer(cfg: ModelConfig, depth: int) -> Transformer | None:
     """Pre-norm ViT blocks (self-attention + MLP) with a final LayerNorm; None for depth 0."""
-    if depth == 0:
-        return None
-    block = nn.TransformerEncoderLayer(
-        d_model=cfg.dim, nhead=cfg.heads, dim_feedforward=round(cfg.dim * cfg.mlp_ratio), dropout=cfg.dropout,
-        activation="gelu", batch_first=True, norm_first=True,
-    )
-    return nn.TransformerEncoder(block, depth, norm=nn.LayerNorm(cfg.dim), enable_nested_tensor=False)
+    return Transformer(cfg, depth) if depth else None
 
 
 class UniMaskM(nn.Module):
@@ -128,8 +165,8 @@ class UniMaskM(nn.Module):
         self.encoder = _transformer(config, config.encoder_depth)
         self.decoder = _transformer(config, config.decoder_depth)
         frame_of_token = torch.arange(T * L) // L
-        causal_mask = frame_of_token.unsqueeze(0) > frame_of_token.unsqueeze(1)  # True = may not attend
-        self.register_buffer("attn_mask", causal_mask if config.causal else None, persistent=False)
+        may_attend = frame_of_token.unsqueeze(0) <= frame_of_token.unsqueeze(1)  # (query, key): key not later
+        self.register_buffer("attn_mask", may_attend if config.causal else None, persistent=False)
 
         if config.use_pose_aggregation:
             self.aggregation = nn.Sequential(nn.Linear(L * D, D), nn.GELU(), nn.Linear(D, D), nn.GELU())
@@ -222,18 +259,18 @@ class UniMaskM(nn.Module):
     def forward_encoder(self, tokens: torch.Tensor) -> torch.Tensor:
         """(B, T·L, D) → (B, T·L, D); identity without an encoder."""
         tokens = self.embed_dropout(tokens)
-        return tokens if self.encoder is None else self.encoder(tokens, mask=self.attn_mask)
+        return tokens if self.encoder is None else self.encoder(tokens, self.attn_mask)
 
     def forward_decoder(self, latent: torch.Tensor, emb_mix: torch.Tensor) -> torch.Tensor:
         """(B, T·L, D) latent, re-informed by the shared emb_mix → (B, T·L, D); identity without a decoder."""
-        return latent if self.decoder is None else self.decoder(latent + emb_mix, mask=self.attn_mask)
+        return latent if self.decoder is None else self.decoder(latent + emb_mix, self.attn_mask)
 
     def aggregate(self, decoded: torch.Tensor) -> torch.Tensor:
         """(B, T·L, D) → (B, T, J, C) delta. Pose Aggregation fuses a frame's L tokens into one pose;
         without it each patch token is projected back to its own joints."""
         B = decoded.shape[0]
         T, J, C = self.config.window, self.skeleton.num_predicted, self.config.channels
-        per_frame = decoded.view(B, T, self.num_patches, -1)  # (B, T, L, D)
+        per_frame = decoded.reshape(B, T, self.num_patches, -1)  # (B, T, L, D)
         if self.aggregation is not None:
             return self.head(self.aggregation(per_frame.flatten(2))).view(B, T, J, C)
         return self.unpatchify(tuple(head(per_frame[:, :, i]) for i, head in enumerate(self.patch_heads)))
@@ -261,22 +298,40 @@ class UniMaskM(nn.Module):
     def forward_loss(
         self, x: torch.Tensor, visible: torch.Tensor, loss_on: Literal["hidden", "all"] = "hidden"
     ) -> LossResult:
-        """Mean per-joint L2 error (MPJPE-style, input units) on the hidden entries, or on all entries.
+        """Predict from the visible entries of ``x`` and score the prediction with :meth:`loss`.
 
         Args:
             x: (B, T, J, C) ground truth (complete).
             visible: (B, T, J) bool, True = given to the model.
-            loss_on: "hidden" (entries to predict; 0 if there are none) or "all".
+            loss_on: "hidden" (entries to predict) or "all".
+        """
+        pred = self(x, visible)
+        return LossResult(self.loss(pred, x, visible, loss_on), pred)
+
+    @staticmethod
+    def loss(
+        pred: torch.Tensor, target: torch.Tensor, visible: torch.Tensor, loss_on: Literal["hidden", "all"] = "hidden"
+    ) -> torch.Tensor:
+        """Mean per-joint L2 error (MPJPE-style, input units) on the hidden entries, or on all entries.
+
+        A separate function so that a wrapped model (DDP, autocast) can be scored on its own output.
+
+        Args:
+            pred, target: (B, T, J, C).
+            visible: (B, T, J) bool, True = given to the model.
+            loss_on: "hidden" (0 when nothing is hidden) or "all".
+
+        Returns:
+            Scalar loss.
         """
         if loss_on not in ("hidden", "all"):
             raise ValueError(f"loss_on must be 'hidden' or 'all', got {loss_on!r}")
-        pred = self(x, visible)
-        err = torch.linalg.vector_norm(pred - x, dim=-1)  # (B, T, J)
+        err = torch.linalg.vector_norm(pred - target, dim=-1)  # (B, T, J)
         if loss_on == "all":
-            return LossResult(err.mean(), pred)
+            return err.mean()
         hidden = ~visible
-        loss = torch.where(hidden, err, torch.zeros((), dtype=err.dtype, device=err.device)).sum()
-        return LossResult(loss / hidden.sum().clamp(min=1), pred)
+        total = torch.where(hidden, err, torch.zeros((), dtype=err.dtype, device=err.device)).sum()
+        return total / hidden.sum().clamp(min=1)
 
     # --- helpers -------------------------------------------------------------------------------------
 

@@ -125,6 +125,15 @@ class Skeleton:
             groups = {"hips": hip, **groups}
         return tuple((name, tuple(sorted(idx))) for name, idx in groups.items() if idx)
 
+    def reference_position(self) -> int:
+        """Position (into ``predicted``) of the world-frame reference joint: the trunk joint nearest the root.
+
+        World-frame windows are expressed relative to this joint's position in the last observed frame.
+        """
+        limbs = self.limb_of_joints()
+        trunk = [i for i, j in enumerate(self.predicted) if limbs[j] == "trunk"] or list(range(self.num_predicted))
+        return min(trunk, key=lambda i: (_depth(self, self.predicted[i]), i))
+
     def to_dict(self) -> dict:
         """Plain-data form, for checkpoints (loadable with ``weights_only=True``)."""
         return {
@@ -304,3 +313,11 @@ def twins(skeleton: Skeleton) -> dict[int, int]:
             if candidate in predicted:
                 result[j] = candidate
     return result
+
+
+def _depth(skeleton: Skeleton, j: int) -> int:
+    depth = 0
+    while skeleton.parents[j] >= 0:
+        j, depth = skeleton.parents[j], depth + 1
+    return depth
+

@@ -1,0 +1,216 @@
+"""Loading trained checkpoints, and predictors built on them.
+
+A checkpoint is a plain dict (``torch.load(..., weights_only=True)``) written by :mod:`unimask.train`: the
+weights, the model config, the skeleton, the frame ("benchmark" or "world"), rates and window sizes, the
+data it saw, the command that trained it and the code version. Using it where any of these differ is an
+error that says what differs.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from unimask.baselines import Predictor
+from unimask.config import ModelConfig
+from unimask.fill import fill_missing
+from unimask.model import UniMaskM
+from unimask.skeleton import Skeleton
+
+__all__ = ["CheckpointError", "SHIPPED_DIR", "shipped_checkpoints", "resolve_checkpoint", "load_checkpoint",
+           "ModelPredictor", "load_predictor", "Prediction", "StreamingPredictor"]
+
+SHIPPED_DIR = Path(__file__).resolve().parents[1] / "assets" / "checkpoints"
+_FORMAT = "unimask-checkpoint/1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used as asked; the message names the file and what differs."""
+
+
+def shipped_checkpoints() -> list[str]:
+    return sorted(p.stem for p in SHIPPED_DIR.glob("*.pt"))
+
+
+def resolve_checkpoint(path_or_name: str | Path) -> Path:
+    """A file path, or the name of a shipped checkpoint (e.g. "h36m-forecast")."""
+    path = Path(path_or_name).expanduser()
+    if path.is_file():
+        return path
+    shipped = SHIPPED_DIR / f"{path_or_name}.pt"
+    if shipped.is_file():
+        return shipped
+    raise FileNotFoundError(f"{path}: no such checkpoint; shipped ones: {', '.join(shipped_checkpoints()) or 'none'}")
+
+
+def load_checkpoint(path_or_name: str | Path, *, skeleton: Skeleton | None = None, frame: str | None = None,
+                    device: str = "cpu") -> tuple[UniMaskM, dict]:
+    """Build the model a checkpoint describes and load its weights.
+
+    Args:
+        path_or_name: checkpoint file or shipped name.
+        skeleton: if given, must equal the checkpoint's skeleton.
+        frame: if given, must equal the checkpoint's frame ("benchmark" or "world").
+
+    Returns:
+        (model in eval mode, the checkpoint's metadata without the weights).
+    """
+    path = resolve_checkpoint(path_or_name)
+    try:
+        state = torch.load(path, map_location=device, weights_only=True)
+    except Exception as err:  # a truncated or foreign file: say which file
+        raise CheckpointError(f"{path}: not a loadable checkpoint ({type(err).__name__}: {err})") from None
+    if not isinstance(state, dict) or state.get("format") != _FORMAT:
+        raise CheckpointError(f"{path}: not a unimask checkpoint (expected format {_FORMAT!r})")
+    ckpt_skeleton = Skeleton.from_dict(state["skeleton"])
+    if skeleton is not None and (diff := ckpt_skeleton.same_as(skeleton)):
+        raise CheckpointError(f"{path}: checkpoint skeleton does not match the one in use: {diff}")
+    if frame is not None and state["frame"] != frame:
+        raise CheckpointError(f"{path}: checkpoint was trained in the {state['frame']!r} frame, "
+                              f"but this use needs the {frame!r} frame")
+    model = UniMaskM(ModelConfig(**state["model_config"]), ckpt_skeleton)
+    try:
+        model.load_state_dict(state["model"])
+    except RuntimeError as err:
+        raise CheckpointError(f"{path}: weights do not fit the recorded model config: {err}") from None
+    model.to(device).eval()
+    meta = {k: v for k, v in state.items() if k not in ("model", "optimizer")}
+    meta["path"] = str(path)
+    meta["skeleton"] = ckpt_skeleton
+    return model, meta
+
+
+class ModelPredictor:
+    """A checkpoint as a :class:`unimask.baselines.Predictor`: (x, visible) → every frame.
+
+    Windows shorter than the model's are padded with hidden frames at the end; longer ones are an error.
+    """
+
+    name = "model"
+    uses_future = True
+
+    def __init__(self, model: UniMaskM, meta: dict) -> None:
+        self.model = model
+        self.meta = meta
+        self.window = int(meta["window"])
+        self.checkpoint_name = Path(meta["path"]).stem
+
+    @torch.no_grad()
+    def __call__(self, x: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+        frames = x.shape[1]
+        if frames > self.window:
+            raise CheckpointError(f"{self.meta['path']}: window of {frames} frames exceeds the model's {self.window}")
+        if frames < self.window:
+            pad = self.window - frames
+            x = torch.cat([x, x[:, -1:].expand(-1, pad, -1, -1)], 1)
+            visible = torch.cat([visible, visible.new_zeros(visible.shape[0], pad, visible.shape[2])], 1)
+        dtype = x.dtype
+        return self.model(x.float(), visible)[:, :frames].to(dtype)
+
+
+def load_predictor(path_or_name: str | Path, *, frame: str | None = None, skeleton: Skeleton | None = None,
+                   device: str = "cpu") -> ModelPredictor:
+    model, meta = load_checkpoint(path_or_name, skeleton=skeleton, frame=frame, device=device)
+    return ModelPredictor(model, meta)
+
+
+class Prediction(NamedTuple):
+    """Output of one streaming step.
+
+    Attributes:
+        now: (J, 3) reconstruction of the latest observed frame (occluded joints filled) [m].
+        future: (H, J, 3) forecast of the next H frames [m].
+        latency_ms: wall time of this ``predict`` call [ms].
+    """
+
+    now: np.ndarray
+    future: np.ndarray
+    latency_ms: float
+
+
+class StreamingPredictor:
+    """Observed poses and visibility masks in a ring buffer → reconstruction of now + forecast.
+
+    Copes with fewer frames than the window at start-up (the first frame is repeated backwards, hidden) and
+    with wholly hidden frames (filled from the neighbours the buffer holds). Positions are in the world
+    frame; for the network they are taken relative to the reference joint's position in the latest frame
+    (filled if it is occluded), as in training.
+    """
+
+    def __init__(self, predictor: Predictor, num_joints: int, t_obs: int = 10, t_pred: int = 25,
+                 reference_joint: int = 0, fps: float = 25.0) -> None:
+        self.predictor = predictor
+        self.num_joints, self.t_obs, self.t_pred, self.fps = num_joints, t_obs, t_pred, fps
+        self.reference_joint = reference_joint
+        self._poses = np.zeros((t_obs, num_joints, 3))
+        self._visible = np.zeros((t_obs, num_joints), bool)
+        self._count = 0
+        self._last_t = -np.inf
+        self.latencies_ms: list[float] = []
+
+    @classmethod
+    def from_model(cls, model: UniMaskM, t_obs: int = 10, t_pred: int = 25, frame: str = "world") -> StreamingPredictor:
+        meta = {"window": t_obs + t_pred, "path": "in-memory"}
+        return cls(ModelPredictor(model, meta), model.skeleton.num_predicted, t_obs, t_pred,
+                   model.skeleton.reference_position())
+
+    @classmethod
+    def from_checkpoint(cls, path_or_name: str | Path, skeleton: Skeleton | None = None) -> StreamingPredictor:
+        model, meta = load_checkpoint(path_or_name, skeleton=skeleton, frame="world")
+        return cls(ModelPredictor(model, meta), model.skeleton.num_predicted, int(meta["t_obs"]),
+                   int(meta["t_pred"]), meta["skeleton"].reference_position(), float(meta["fps"]))
+
+    @classmethod
+    def baseline(cls, name: str, num_joints: int, t_obs: int = 10, t_pred: int = 25) -> StreamingPredictor:
+        from unimask.baselines import make_baseline
+
+        return cls(make_baseline(name), num_joints, t_obs, t_pred)
+
+    def reset(self) -> None:
+        self._count, self._last_t = 0, -np.inf
+        self._visible[:] = False
+
+    def observe(self, positions: np.ndarray, mask: np.ndarray, t: float) -> None:
+        """Add one frame: positions (J, 3) [m] (hidden entries may hold anything, even NaN), mask (J,)
+        True = visible, t [s] (must increase)."""
+        positions = np.asarray(positions, dtype=np.float64)
+        mask = np.asarray(mask, dtype=bool)
+        if positions.shape != (self.num_joints, 3) or mask.shape != (self.num_joints,):
+            raise ValueError(f"observe: expected positions ({self.num_joints}, 3) and mask ({self.num_joints},), "
+                             f"got {positions.shape} and {mask.shape}")
+        if t <= self._last_t:
+            raise ValueError(f"observe: time {t} s does not increase (last {self._last_t} s)")
+        mask = mask & np.isfinite(positions).all(-1)  # a NaN reading is a hidden joint
+        self._poses = np.roll(self._poses, -1, axis=0)
+        self._visible = np.roll(self._visible, -1, axis=0)
+        self._poses[-1] = np.where(mask[:, None], positions, 0.0)
+        self._visible[-1] = mask
+        self._count += 1
+        self._last_t = t
+
+    def predict(self) -> Prediction:
+        """Reconstruction of the latest frame and the forecast of the next ``t_pred`` frames."""
+        if self._count == 0:
+            raise RuntimeError("predict() before any observe()")
+        start = time.perf_counter()
+        poses, visible = self._poses.copy(), self._visible.copy()
+        missing = self.t_obs - min(self._count, self.t_obs)
+        if missing:  # start-up: too few frames yet; the missing ones are hidden
+            visible[:missing] = False
+        window = self.t_obs + self.t_pred
+        x = torch.zeros(1, window, self.num_joints, 3, dtype=torch.float64)
+        x[0, : self.t_obs] = torch.from_numpy(poses)
+        vis = torch.zeros(1, window, self.num_joints, dtype=torch.bool)
+        vis[0, : self.t_obs] = torch.from_numpy(visible)
+        origin = fill_missing(x, vis)[0, self.t_obs - 1, self.reference_joint].clone()
+        if not vis.any():
+            origin = torch.zeros(3, dtype=torch.float64)
+        out = self.predictor(x - origin, vis)[0] + origin
+        out = out.numpy()
+        latency = (time.perf_counter() - start) * 1000.0
+        self.latencies_ms.append(latency)
+        return Prediction(out[self.t_obs - 1], out[self.t_obs :], latency)

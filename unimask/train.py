@@ -1,0 +1,473 @@
+"""Training engine: ``unimask train CONFIG.toml`` in one process, or under ``torchrun`` with DDP.
+
+Determinism: every step draws its batch, masks and dropout from generators seeded by (seed, step, rank),
+so a resumed run continues exactly as an uninterrupted one would, and CPU runs repeat bit for bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import subprocess
+import sys
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from tqdm import tqdm
+
+from unimask import __version__
+from unimask.config import PRESETS, ConfigError, ModelConfig, load_dataclass, load_toml
+from unimask.data import h36m
+from unimask.data.expmap import Sequence
+from unimask.data.windows import h36m_test_starts
+from unimask.masks import TrainingMaskConfig, forecast_mask, sample_training_mask
+from unimask.metrics import HORIZONS_MS, horizon_frames, mpjpe_at
+from unimask.model import UniMaskM
+from unimask.skeleton import Skeleton, h36m_skeleton
+
+__all__ = ["DataConfig", "OptimConfig", "TrainConfig", "TrainingStopped", "load_train_config", "train",
+           "train_from_cli", "save_checkpoint", "to_toml"]
+
+DATASETS = ("h36m", "synthetic")
+FRAMES = ("benchmark", "world")
+
+
+class TrainingStopped(RuntimeError):
+    """Training cannot go on (e.g. a non-finite loss); the message says where and why."""
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Where windows come from.
+
+    Attributes:
+        dataset: "h36m" (needs ``root``) or "synthetic" (built-in motions only).
+        root: Human3.6M exp-map folder; ``--root`` on the command line overrides it.
+        frame: "benchmark" (root zeroed) or "world" (positions relative to the last observed root).
+        t_pred: predicted frames; the window is ``masks.t_obs + t_pred`` frames.
+        stride: frames between consecutive training window starts.
+        synthetic_fraction: share of each batch drawn from built-in synthetic motions (co-training).
+        random_yaw: rotate world-frame windows about the vertical by a random angle (augmentation).
+        val_windows_per_take: protocol windows per S11 take for validation.
+    """
+
+    dataset: str = "h36m"
+    root: str = ""
+    frame: str = "benchmark"
+    t_pred: int = 25
+    stride: int = 1
+    synthetic_fraction: float = 0.0
+    random_yaw: bool = True
+    val_windows_per_take: int = 32
+
+    def __post_init__(self) -> None:
+        if self.dataset not in DATASETS:
+            raise ValueError(f"dataset must be one of {', '.join(DATASETS)}, got {self.dataset!r}")
+        if self.frame not in FRAMES:
+            raise ValueError(f"frame must be one of {', '.join(FRAMES)}, got {self.frame!r}")
+        if not 0.0 <= self.synthetic_fraction <= 1.0:
+            raise ValueError(f"synthetic_fraction must be in [0, 1], got {self.synthetic_fraction}")
+        if self.t_pred < 1 or self.stride < 1:
+            raise ValueError("t_pred and stride must be >= 1")
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """Optimisation: AdamW, linear warm-up then cosine decay to ``final_lr_ratio`` × lr."""
+
+    steps: int = 20000
+    batch_size: int = 128
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 500
+    final_lr_ratio: float = 0.05
+    grad_clip: float = 1.0
+    loss_on: str = "all"
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.batch_size < 1:
+            raise ValueError("steps and batch_size must be >= 1")
+        if self.loss_on not in ("all", "hidden"):
+            raise ValueError(f"loss_on must be 'all' or 'hidden', got {self.loss_on!r}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """A training run. ``preset`` names the model; ``[model]`` overrides its fields."""
+
+    name: str = "run"
+    preset: str = "tiny"
+    seed: int = 0
+    out: str = ""
+    val_every: int = 500
+    log_every: int = 50
+    model: ModelConfig = field(default_factory=lambda: PRESETS["tiny"])
+    data: DataConfig = field(default_factory=DataConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    masks: TrainingMaskConfig = field(default_factory=TrainingMaskConfig)
+
+    @property
+    def window(self) -> int:
+        return self.masks.t_obs + self.data.t_pred
+
+    @property
+    def out_dir(self) -> Path:
+        return Path(self.out or f"runs/{self.name}")
+
+
+def load_train_config(path: str | Path) -> TrainConfig:
+    """Strict TOML → :class:`TrainConfig`; errors name the file and the key."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such config file")
+    raw = dict(load_toml(path))
+    preset_name = raw.get("preset", "tiny")
+    if preset_name not in PRESETS:
+        raise ConfigError(f"{path}: unknown preset {preset_name!r}; presets: {', '.join(PRESETS)}")
+    model_table = {**dataclasses.asdict(PRESETS[preset_name]), **raw.pop("model", {})}
+    cfg = load_dataclass(TrainConfig, raw, str(path))
+    model = load_dataclass(ModelConfig, model_table, str(path), prefix="model")
+    cfg = dataclasses.replace(cfg, model=model)
+    if cfg.model.window != cfg.window:
+        raise ConfigError(f"{path}: model.window ({cfg.model.window}) must equal masks.t_obs + data.t_pred "
+                          f"({cfg.window})")
+    return cfg
+
+
+def to_toml(cfg) -> str:
+    """Write a (nested) config dataclass as TOML: scalars first, then one table per nested dataclass."""
+    scalars, tables = [], []
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            body = "\n".join(f"{k.name} = {_toml_value(getattr(value, k.name))}" for k in dataclasses.fields(value))
+            tables.append(f"[{f.name}]\n{body}")
+        else:
+            scalars.append(f"{f.name} = {_toml_value(value)}")
+    return "\n".join(scalars) + "\n\n" + "\n\n".join(tables) + "\n"
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return str(v)
+
+
+# --- data --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class WindowSource:
+    """Frames of many sequences concatenated, and the starts of every valid window (no copies per window).
+
+    Attributes:
+        frames: (F, J, 3) float32 positions [m] of the predicted joints.
+        starts: (N,) int64 indices into ``frames`` where a full window begins.
+    """
+
+    frames: torch.Tensor
+    starts: torch.Tensor
+
+    @classmethod
+    def from_sequences(cls, sequences: list[Sequence], skeleton: Skeleton, window: int, stride: int) -> WindowSource:
+        frames, starts, offset = [], [], 0
+        for seq in sequences:
+            n = seq.num_frames
+            frames.append(seq.positions[:, list(skeleton.predicted)].astype(np.float32))
+            if n >= window:
+                starts.append(offset + np.arange(0, n - window + 1, stride))
+            offset += n
+        if not starts:
+            raise ConfigError(f"no sequence is at least {window} frames long")
+        return cls(torch.from_numpy(np.concatenate(frames)), torch.from_numpy(np.concatenate(starts)).long())
+
+    def sample(self, count: int, window: int, generator: torch.Generator) -> torch.Tensor:
+        """(count, T, J, 3) windows drawn uniformly."""
+        pick = self.starts[torch.randint(len(self.starts), (count,), generator=generator)]
+        return self.frames[pick[:, None] + torch.arange(window)]
+
+
+def to_world_frame(x: torch.Tensor, t_obs: int, reference: int, yaw: torch.Tensor | None = None) -> torch.Tensor:
+    """Positions relative to the reference joint in the last observed frame, optionally turned about the
+    vertical (y) by ``yaw``.
+
+    x (B, T, J, 3); reference: joint position (``Skeleton.reference_position()``); yaw (B,) [rad] or None.
+    """
+    x = x - x[:, t_obs - 1, reference][:, None, None, :]
+    if yaw is None:
+        return x
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    zero, one = torch.zeros_like(c), torch.ones_like(c)
+    rot = torch.stack([torch.stack([c, zero, s], -1), torch.stack([zero, one, zero], -1),
+                       torch.stack([-s, zero, c], -1)], -2)  # (B, 3, 3)
+    return torch.einsum("bij,btkj->btki", rot, x)
+
+
+def load_sources(cfg: TrainConfig, skeleton: Skeleton) -> tuple[WindowSource | None, WindowSource | None]:
+    """(dataset source, synthetic source); either may be None."""
+    frame = cfg.data.frame
+    dataset = None
+    if cfg.data.dataset == "h36m":
+        if not cfg.data.root:
+            raise ConfigError("data.root is empty: pass --root DIR or set data.root to the Human3.6M folder")
+        train_seqs = h36m.load_split(cfg.data.root, "train", frame=frame)
+        dataset = WindowSource.from_sequences(train_seqs, skeleton, cfg.window, cfg.data.stride)
+    synthetic = None
+    if cfg.data.dataset == "synthetic" or cfg.data.synthetic_fraction > 0:
+        from unimask.data.synthetic import training_sequences
+
+        synthetic = WindowSource.from_sequences(training_sequences(frame=frame, seed=cfg.seed), skeleton,
+                                                cfg.window, 1)
+    return dataset, synthetic
+
+
+def validation_windows(cfg: TrainConfig, skeleton: Skeleton) -> torch.Tensor:
+    """S11 (or synthetic) protocol-style windows (N, T, J, 3) [m] in the training frame."""
+    if cfg.data.dataset == "h36m":
+        seqs = h36m.load_split(cfg.data.root, "val", frame=cfg.data.frame)
+    else:
+        from unimask.data.synthetic import training_sequences
+
+        seqs = training_sequences(frame=cfg.data.frame, seed=cfg.seed + 10_000)
+    windows = []
+    start_in_window = 50 - cfg.masks.t_obs  # protocol layout: first predicted frame at start + 50
+    for seq in seqs:
+        if seq.num_frames < 150 + 75:
+            continue
+        starts, _ = h36m_test_starts(seq.num_frames, seq.num_frames, cfg.data.val_windows_per_take)
+        for s in starts + start_in_window:
+            windows.append(seq.positions[s : s + cfg.window, list(skeleton.predicted)])
+    if not windows:
+        raise ConfigError("no validation sequence is long enough for a protocol window")
+    x = torch.from_numpy(np.stack(windows)).float()
+    if cfg.data.frame == "world":
+        x = to_world_frame(x, cfg.masks.t_obs, skeleton.reference_position())
+    return x
+
+
+# --- engine ------------------------------------------------------------------------------------------
+
+
+def _lr_factor(step: int, cfg: OptimConfig) -> float:
+    if step < cfg.warmup_steps:
+        return (step + 1) / cfg.warmup_steps
+    progress = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
+    return cfg.final_lr_ratio + (1 - cfg.final_lr_ratio) * 0.5 * (1 + math.cos(math.pi * min(progress, 1.0)))
+
+
+def _step_generator(seed: int, step: int, rank: int) -> torch.Generator:
+    return torch.Generator().manual_seed((seed * 1_000_003 + step) * 97 + rank)
+
+
+def sample_batch(cfg: TrainConfig, sources, skeleton: Skeleton, step: int, rank: int, batch: int):
+    """One step's windows (B, T, J, 3) and masks (B, T, J), fully determined by (seed, step, rank)."""
+    gen = _step_generator(cfg.seed, step, rank)
+    dataset, synthetic = sources
+    n_synth = batch if dataset is None else round(batch * cfg.data.synthetic_fraction)
+    parts = []
+    if batch - n_synth:
+        parts.append(dataset.sample(batch - n_synth, cfg.window, gen))
+    if n_synth:
+        parts.append(synthetic.sample(n_synth, cfg.window, gen))
+    x = torch.cat(parts)
+    if cfg.data.frame == "world":
+        yaw = torch.rand(batch, generator=gen) * 2 * math.pi if cfg.data.random_yaw else None
+        x = to_world_frame(x, cfg.masks.t_obs, skeleton.reference_position(), yaw)
+    mask = sample_training_mask(batch, cfg.window, skeleton.partition(cfg.model.partition), step,
+                                cfg.optim.steps, cfg.masks, generator=gen)
+    return x, mask.visible
+
+
+def normalisation_stats(sources, cfg: TrainConfig, skeleton: Skeleton) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-joint mean/std (J, 3) over a fixed sample of training windows, in the training frame."""
+    gen = torch.Generator().manual_seed(cfg.seed)
+    dataset, synthetic = sources
+    source = dataset if dataset is not None else synthetic
+    x = source.sample(4096, cfg.window, gen)
+    if cfg.data.frame == "world":
+        x = to_world_frame(x, cfg.masks.t_obs, skeleton.reference_position())
+    flat = x.reshape(-1, x.shape[-2], x.shape[-1])
+    return flat.mean(0), flat.std(0).clamp(min=1e-3)
+
+
+@torch.no_grad()
+def validate(model: UniMaskM, windows: torch.Tensor, t_obs: int, t_pred: int, fps: float = 25.0) -> np.ndarray:
+    """Forecast MPJPE [mm] at the protocol horizons on the validation windows (predicted joints)."""
+    model.eval()
+    visible = forecast_mask(len(windows), t_obs, t_pred, windows.shape[2])
+    preds = torch.cat([model(windows[i : i + 256], visible[i : i + 256]) for i in range(0, len(windows), 256)])
+    model.train()
+    future = slice(t_obs, t_obs + t_pred)
+    return mpjpe_at(preds[:, future], windows[:, future], horizon_frames(HORIZONS_MS, fps)) * 1000.0
+
+
+def code_version() -> str:
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
+                                cwd=Path(__file__).resolve().parent).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    return f"{__version__}+{commit}" if commit else __version__
+
+
+def save_checkpoint(path: Path, payload: dict) -> None:
+    """torch.save through a temporary file and a rename (atomic)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def checkpoint_payload(model: UniMaskM, cfg: TrainConfig, skeleton: Skeleton, meta: dict) -> dict:
+    """Everything a user needs to load and trust a model; plain data, loadable with weights_only=True."""
+    return {
+        "format": "unimask-checkpoint/1",
+        "model": model.state_dict(),
+        "model_config": dataclasses.asdict(cfg.model),
+        "train_config_toml": to_toml(cfg),
+        "skeleton": skeleton.to_dict(),
+        "frame": cfg.data.frame,
+        "fps": 25.0,
+        "t_obs": cfg.masks.t_obs,
+        "t_pred": cfg.data.t_pred,
+        "window": cfg.window,
+        "code_version": code_version(),
+        **meta,
+    }
+
+
+def _distributed() -> tuple[int, int]:
+    """(rank, world size); initialises the process group under torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() and os.environ.get("UNIMASK_DEVICE") == "cuda"
+                                else "gloo")
+    return (dist.get_rank(), world) if world > 1 else (0, 1)
+
+
+def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", resume: bool = False,
+          command: str = "", progress: bool = True) -> dict:
+    """Run (or resume) training; returns a summary with the best validation error.
+
+    Raises:
+        TrainingStopped: on a non-finite loss.
+    """
+    rank, world = _distributed()
+    if device == "cuda":
+        device = f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
+        torch.cuda.set_device(device)
+    skeleton = h36m_skeleton(22)
+    out = cfg.out_dir
+    sources = load_sources(cfg, skeleton)
+    val = validation_windows(cfg, skeleton)
+    torch.manual_seed(cfg.seed)
+    model = UniMaskM(cfg.model, skeleton)
+    model.set_normalisation(*normalisation_stats(sources, cfg, skeleton))
+    model.to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+    history: dict[str, list] = {"step": [], "loss_mm": [], "lr": [], "val_step": [], "val_mpjpe_mm": []}
+    start, best = 0, float("inf")
+    if resume:
+        state = torch.load(out / "last.pt", map_location=device, weights_only=True)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        start, best, history = state["step"], state["best_val"], state["history"]
+    net = model
+    if world > 1:
+        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if "cuda" in device else None)
+    per_rank = cfg.optim.batch_size // world
+    data_desc = {"dataset": cfg.data.dataset, "train_subjects": list(h36m.SPLITS["train"]),
+                 "val_subjects": list(h36m.SPLITS["val"]), "frame": cfg.data.frame,
+                 "synthetic_fraction": cfg.data.synthetic_fraction,
+                 "train_windows": int(sum(len(s.starts) for s in sources if s is not None))}
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.toml").write_text(to_toml(cfg))
+    autocast = (torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16) if precision == "bf16"
+                else nullcontext())
+    bar = tqdm(range(start, cfg.optim.steps), initial=start, total=cfg.optim.steps, disable=not progress or rank,
+               dynamic_ncols=True, unit="step")
+    t_start, windows_done = time.perf_counter(), 0
+    for step in bar:
+        lr = cfg.optim.lr * _lr_factor(step, cfg.optim)
+        for group in opt.param_groups:
+            group["lr"] = lr
+        x, visible = sample_batch(cfg, sources, skeleton, step, rank, per_rank)
+        torch.manual_seed(cfg.seed * 7919 + step * 31 + rank)  # dropout, reproducible on resume
+        x, visible = x.to(device), visible.to(device)
+        with autocast:
+            pred = net(x, visible)  # through the DDP wrapper, so gradients are all-reduced
+        loss = UniMaskM.loss(pred.float(), x, visible, cfg.optim.loss_on)
+        if not math.isfinite(loss.item()):
+            raise TrainingStopped(f"non-finite loss ({loss.item()}) at step {step}; lower optim.lr or check the data")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
+        opt.step()
+        windows_done += per_rank * world
+        if step % cfg.log_every == 0 or step == cfg.optim.steps - 1:
+            history["step"].append(step)
+            history["loss_mm"].append(loss.item() * 1000.0)
+            history["lr"].append(lr)
+            rate = windows_done / max(time.perf_counter() - t_start, 1e-9)
+            bar.set_postfix(loss_mm=f"{loss.item() * 1000:.1f}", lr=f"{lr:.2e}", win_s=f"{rate:.0f}")
+        last_step = step == cfg.optim.steps - 1
+        if rank == 0 and ((step + 1) % cfg.val_every == 0 or last_step):
+            errors = validate(model, val.to(device), cfg.masks.t_obs, cfg.data.t_pred)
+            score = float(errors.mean())
+            history["val_step"].append(step + 1)
+            history["val_mpjpe_mm"].append(errors.round(2).tolist())
+            meta = {"data": data_desc, "train_command": command, "step": step + 1, "val_mpjpe_mm": errors.tolist(),
+                    "hardware": _hardware(device, world), "history": history}
+            if score < best:
+                best = score
+                save_checkpoint(out / "best.pt", checkpoint_payload(model, cfg, skeleton, meta))
+            save_checkpoint(out / "last.pt", {**checkpoint_payload(model, cfg, skeleton, meta),
+                                              "optimizer": opt.state_dict(), "best_val": best})
+            bar.write(f"step {step + 1}: val MPJPE [mm] {np.round(errors, 1).tolist()} (best mean {best:.1f})")
+        if world > 1:
+            dist.barrier()
+    wall = time.perf_counter() - t_start
+    if world > 1:
+        dist.destroy_process_group()
+    return {"best_val_mean_mm": best, "history": history, "wall_s": wall, "out": str(out)}
+
+
+def _hardware(device: str, world: int) -> str:
+    if "cuda" in device:
+        return f"{world}× {torch.cuda.get_device_name(device)}"
+    return f"{world} process(es) × {torch.get_num_threads()} CPU thread(s)"
+
+
+def train_from_cli(args) -> None:
+    cfg = load_train_config(args.config)
+    overrides = {}
+    if args.root is not None:
+        overrides["data"] = dataclasses.replace(cfg.data, root=str(args.root.expanduser()))
+    if args.steps is not None:
+        overrides["optim"] = dataclasses.replace(cfg.optim, steps=args.steps)
+    if args.out is not None:
+        overrides["out"] = str(args.out)
+    cfg = dataclasses.replace(cfg, **overrides)
+    if args.device == "cuda":
+        os.environ["UNIMASK_DEVICE"] = "cuda"
+        if not torch.cuda.is_available():
+            raise ValueError("--device cuda: no CUDA device is available")
+    if args.resume and not (cfg.out_dir / "last.pt").is_file():
+        raise FileNotFoundError(f"--resume: {cfg.out_dir / 'last.pt'} does not exist")
+    command = "unimask " + " ".join(sys.argv[1:]) if sys.argv and "unimask" in sys.argv[0] else ""
+    summary = train(cfg, device=args.device, precision=args.precision, resume=args.resume, command=command)
+    print(f"best validation MPJPE (mean over horizons): {summary['best_val_mean_mm']:.1f} mm; "
+          f"checkpoints in {summary['out']}")
