@@ -61,6 +61,7 @@ def build_parser() -> CliParser:
     tr.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
     tr.add_argument("--root", type=Path, help="dataset folder (overrides the config's data.root)")
     tr.add_argument("--steps", type=int, help="override the number of optimisation steps")
+    tr.add_argument("--until", type=int, help="stop after this step (resume later with --resume)")
 
     be = sub.add_parser("bench", help="measure speed")
     be.add_argument("what", nargs="?", choices=("model", "data"), default="model")
@@ -131,6 +132,11 @@ def run_cli(prog: str, commands: dict, parser: argparse.ArgumentParser, argv: li
         text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"{prog}: error: {text}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:  # e.g. training stopped on a non-finite loss: a message, not a traceback
+        if type(exc).__name__ != "TrainingStopped":
+            raise
+        print(f"{prog}: stopped: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130

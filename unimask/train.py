@@ -310,7 +310,8 @@ def validate(model: UniMaskM, windows: torch.Tensor, t_obs: int, t_pred: int, fp
     preds = torch.cat([model(windows[i : i + 256], visible[i : i + 256]) for i in range(0, len(windows), 256)])
     model.train()
     future = slice(t_obs, t_obs + t_pred)
-    return mpjpe_at(preds[:, future], windows[:, future], horizon_frames(HORIZONS_MS, fps)) * 1000.0
+    frames = tuple(f for f in horizon_frames(HORIZONS_MS, fps) if f <= t_pred)  # the horizons the window holds
+    return mpjpe_at(preds[:, future], windows[:, future], frames) * 1000.0
 
 
 def code_version() -> str:
@@ -358,8 +359,11 @@ def _distributed() -> tuple[int, int]:
 
 
 def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", resume: bool = False,
-          command: str = "", progress: bool = True) -> dict:
+          command: str = "", progress: bool = True, until: int | None = None) -> dict:
     """Run (or resume) training; returns a summary with the best validation error.
+
+    ``until`` stops after that many steps (a time-boxed run; resume later), while the schedule still
+    follows ``optim.steps``.
 
     Raises:
         TrainingStopped: on a non-finite loss.
@@ -388,8 +392,9 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if "cuda" in device else None)
     per_rank = cfg.optim.batch_size // world
-    data_desc = {"dataset": cfg.data.dataset, "train_subjects": list(h36m.SPLITS["train"]),
-                 "val_subjects": list(h36m.SPLITS["val"]), "frame": cfg.data.frame,
+    subjects = ({"train_subjects": list(h36m.SPLITS["train"]), "val_subjects": list(h36m.SPLITS["val"])}
+                if cfg.data.dataset == "h36m" else {"train_subjects": "built-in synthetic motions"})
+    data_desc = {"dataset": cfg.data.dataset, **subjects, "frame": cfg.data.frame,
                  "synthetic_fraction": cfg.data.synthetic_fraction,
                  "train_windows": int(sum(len(s.starts) for s in sources if s is not None))}
     if rank == 0:
@@ -397,7 +402,8 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
         (out / "config.toml").write_text(to_toml(cfg))
     autocast = (torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16) if precision == "bf16"
                 else nullcontext())
-    bar = tqdm(range(start, cfg.optim.steps), initial=start, total=cfg.optim.steps, disable=not progress or rank,
+    stop = cfg.optim.steps if until is None else min(until, cfg.optim.steps)
+    bar = tqdm(range(start, stop), initial=start, total=cfg.optim.steps, disable=not progress or rank,
                dynamic_ncols=True, unit="step")
     t_start, windows_done = time.perf_counter(), 0
     for step in bar:
@@ -423,7 +429,7 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
             history["lr"].append(lr)
             rate = windows_done / max(time.perf_counter() - t_start, 1e-9)
             bar.set_postfix(loss_mm=f"{loss.item() * 1000:.1f}", lr=f"{lr:.2e}", win_s=f"{rate:.0f}")
-        last_step = step == cfg.optim.steps - 1
+        last_step = step == stop - 1
         if rank == 0 and ((step + 1) % cfg.val_every == 0 or last_step):
             errors = validate(model, val.to(device), cfg.masks.t_obs, cfg.data.t_pred)
             score = float(errors.mean())
@@ -468,6 +474,7 @@ def train_from_cli(args) -> None:
     if args.resume and not (cfg.out_dir / "last.pt").is_file():
         raise FileNotFoundError(f"--resume: {cfg.out_dir / 'last.pt'} does not exist")
     command = "unimask " + " ".join(sys.argv[1:]) if sys.argv and "unimask" in sys.argv[0] else ""
-    summary = train(cfg, device=args.device, precision=args.precision, resume=args.resume, command=command)
+    summary = train(cfg, device=args.device, precision=args.precision, resume=args.resume, command=command,
+                    until=args.until)
     print(f"best validation MPJPE (mean over horizons): {summary['best_val_mean_mm']:.1f} mm; "
           f"checkpoints in {summary['out']}")

@@ -34,9 +34,11 @@ import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from unimask.data.expmap import Sequence
 from unimask.rotations import euler_to_matrix
 from unimask.skeleton import Skeleton, fk, h36m_skeleton
 
@@ -1000,3 +1002,48 @@ def make_clip(name: str, **kwargs) -> Clip:
             f"unknown argument(s) {', '.join(map(repr, unknown))} for motion {name!r}; valid: {', '.join(valid)}"
         )
     return generator(**kwargs)
+
+
+# --- as dataset sequences ----------------------------------------------------------------------------
+
+_PROTOCOL_SECONDS = 12.0  # long enough for the protocol's window draws (T - 150 frames at 25 Hz)
+
+
+def clip_to_sequence(clip: Clip, frame: str = "benchmark", take: int = 1) -> Sequence:
+    """A clip as a dataset :class:`~unimask.data.expmap.Sequence`: "benchmark" zeroes the root (position
+    and rotation, as the Human3.6M tables do), "world" keeps the root trajectory."""
+    if frame == "benchmark":
+        local = clip.local_rot.copy()
+        local[:, 0] = np.eye(3)
+        positions = fk(clip.skeleton, local)
+    elif frame == "world":
+        positions = clip.positions()
+    else:
+        raise ValueError(f"unknown frame {frame!r}; expected benchmark or world")
+    return Sequence("synthetic", clip.name, take, positions, clip.fps, frame, Path(f"<builtin:{clip.name}>"))
+
+
+def _clips(seed: int) -> list[tuple[Clip, int]]:
+    """Two seeded takes of each built-in motion, 12 s at 25 Hz."""
+    clips = []
+    for take in (1, 2):
+        s = seed * 10 + take
+        rng = np.random.default_rng(s)
+        clips += [
+            (idle(_PROTOCOL_SECONDS, seed=s), take),
+            (walk(_PROTOCOL_SECONDS, speed=float(rng.uniform(0.8, 1.4)), seed=s), take),
+            (wave(_PROTOCOL_SECONDS, hand=("right", "left")[take - 1], seed=s), take),
+            (reach_handover(reach_start=float(rng.uniform(1.0, 5.0)), hand=("right", "left")[take - 1],
+                            duration=_PROTOCOL_SECONDS, seed=s), take),
+        ]
+    return clips
+
+
+def benchmark_sequences(seed: int = 0) -> list[Sequence]:
+    """The built-in evaluation set: two takes per motion, benchmark frame."""
+    return [clip_to_sequence(clip, "benchmark", take) for clip, take in _clips(seed)]
+
+
+def training_sequences(frame: str = "benchmark", seed: int = 0, takes: int = 8) -> list[Sequence]:
+    """Seeded clips of every motion with varied parameters, for co-training (``takes`` rounds)."""
+    return [clip_to_sequence(clip, frame, take) for k in range(takes // 2) for clip, take in _clips(seed + 100 + k)]

@@ -1,0 +1,91 @@
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from unimask.config import ConfigError
+from unimask.online import CheckpointError, load_checkpoint
+from unimask.skeleton import cmu_skeleton
+from unimask.train import TrainingStopped, load_train_config, to_toml, train
+
+TINY = Path(__file__).parent / "data" / "tiny_train.toml"
+
+
+def tiny_config(tmp_path, **changes):
+    cfg = load_train_config(TINY)
+    return dataclasses.replace(cfg, out=str(tmp_path), **changes)
+
+
+def test_strict_config_errors_name_file_and_key(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[optim]\nstepz = 3\n')
+    with pytest.raises(ConfigError, match=r"bad.toml.*optim.stepz.*allowed keys"):
+        load_train_config(bad)
+    bad.write_text('[optim]\nsteps = "many"\n')
+    with pytest.raises(ConfigError, match=r"optim.steps.*integer"):
+        load_train_config(bad)
+    bad.write_text('preset = "huge"\n')
+    with pytest.raises(ConfigError, match="tiny"):
+        load_train_config(bad)
+    with pytest.raises(ConfigError, match="no such config"):
+        load_train_config(tmp_path / "absent.toml")
+
+
+def test_resolved_config_round_trips(tmp_path):
+    cfg = load_train_config(TINY)
+    (tmp_path / "again.toml").write_text(to_toml(cfg))
+    assert load_train_config(tmp_path / "again.toml") == cfg
+
+
+def test_training_is_deterministic_and_resume_matches_uninterrupted(tmp_path):
+    full = train(tiny_config(tmp_path / "full"), progress=False)
+    again = train(tiny_config(tmp_path / "again"), progress=False)
+    assert full["history"]["loss_mm"] == again["history"]["loss_mm"]
+    part = tiny_config(tmp_path / "part")
+    train(part, progress=False, until=4)
+    resumed = train(part, progress=False, resume=True)
+    assert resumed["history"]["loss_mm"] == full["history"]["loss_mm"]
+    a = torch.load(tmp_path / "full" / "last.pt", weights_only=True)["model"]
+    b = torch.load(tmp_path / "part" / "last.pt", weights_only=True)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert (tmp_path / "full" / "config.toml").is_file() and (tmp_path / "full" / "best.pt").is_file()
+
+
+def test_checkpoint_records_its_provenance_and_refuses_mismatches(tmp_path):
+    train(tiny_config(tmp_path), progress=False)
+    model, meta = load_checkpoint(tmp_path / "best.pt")
+    assert meta["frame"] == "world" and meta["window"] == 15 and meta["t_obs"] == 5
+    assert meta["data"]["dataset"] == "synthetic" and meta["code_version"]
+    assert "[optim]" in meta["train_config_toml"]
+    with pytest.raises(CheckpointError, match="'world' frame.*'benchmark'"):
+        load_checkpoint(tmp_path / "best.pt", frame="benchmark")
+    with pytest.raises(CheckpointError, match="skeleton does not match"):
+        load_checkpoint(tmp_path / "best.pt", skeleton=cmu_skeleton())
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="junk.pt"):
+        load_checkpoint(tmp_path / "junk.pt")
+    with pytest.raises(FileNotFoundError, match="shipped"):
+        load_checkpoint(tmp_path / "absent.pt")
+
+
+def test_non_finite_loss_stops_with_a_message(tmp_path):
+    cfg = tiny_config(tmp_path)
+    cfg = dataclasses.replace(cfg, optim=dataclasses.replace(cfg.optim, lr=float("inf")))
+    with pytest.raises(TrainingStopped, match="non-finite loss"):
+        train(cfg, progress=False)
+
+
+def test_two_process_ddp_on_cpu(tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
+         "-m", "unimask.cli", "train", str(TINY), "--out", str(tmp_path)],
+        capture_output=True, text=True, env=env, timeout=240,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    state = torch.load(tmp_path / "last.pt", weights_only=True)
+    assert state["step"] == 8 and "2 process" in state["hardware"]
