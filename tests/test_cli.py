@@ -44,3 +44,23 @@ def test_eval_on_fixture_writes_json(h36m_root, tmp_path, capsys):
     result = json.loads(out.read_text())
     assert set(result["rows"]) == {"zero-velocity", "constant-velocity"}
     assert "walking" in capsys.readouterr().out
+
+
+def test_eval_scores_a_checkpoint_beside_the_baselines(tmp_path, capsys):
+    from pathlib import Path
+
+    config = Path(__file__).parent / "data" / "tiny_train.toml"
+    text = config.read_text().replace('frame = "world"', 'frame = "benchmark"')
+    (tmp_path / "bench.toml").write_text(text)
+    assert main(["train", str(tmp_path / "bench.toml"), "--out", str(tmp_path / "run")]) == 0
+    out = tmp_path / "r.json"
+    assert main(["eval", "--checkpoint", str(tmp_path / "run" / "best.pt"), "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["rows"]["model"]["checkpoint"] == "best"
+    assert result["horizons_ms"] == [80, 160, 320, 400]  # the model predicts 10 frames = 400 ms
+    assert len(result["rows"]["model"]["average"]) == 4
+    # a world-frame checkpoint cannot be scored on the benchmark frame
+    world = tmp_path / "world"
+    assert main(["train", str(config), "--out", str(world)]) == 0
+    assert main(["eval", "--checkpoint", str(world / "best.pt")]) == 2
+    assert "'world' frame" in capsys.readouterr().err

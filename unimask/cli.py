@@ -78,19 +78,20 @@ def _cmd_eval(args) -> None:
 
     if args.dataset in ("h36m", "cmu") and args.root is None:
         raise UsageError(f"--dataset {args.dataset} needs --root DIR (the exp-map release folder)")
-    spec = EvalSpec(dataset=args.dataset, task=args.task, occlusion=args.occlusion, completion=args.completion,
-                    transition=args.transition, joints=args.joints, seed=args.seed)
     names = args.predictor or ["zero-velocity", "constant-velocity"]
     if args.task == "inbetween" and not args.predictor:
         names = ["zero-velocity", "interpolation"]
     predictors = {name: make_baseline(name) for name in names}
-    checkpoint_name = None
+    t_obs, t_pred, checkpoint_name = 10, 25, None
     if args.checkpoint is not None:
         from unimask.online import load_predictor
 
         model_predictor = load_predictor(args.checkpoint, frame="benchmark")
         predictors["model"] = model_predictor
         checkpoint_name = model_predictor.checkpoint_name
+        t_obs, t_pred = int(model_predictor.meta["t_obs"]), int(model_predictor.meta["t_pred"])
+    spec = EvalSpec(dataset=args.dataset, task=args.task, occlusion=args.occlusion, completion=args.completion,
+                    transition=args.transition, joints=args.joints, seed=args.seed, t_obs=t_obs, t_pred=t_pred)
     sequences = load_test_sequences(args.dataset, args.root, seed=args.seed)
     result = evaluate(spec, sequences, predictors)
     if checkpoint_name:

@@ -154,7 +154,7 @@ def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Pr
         },
     }
     key = "transition_frames" if spec.task == "inbetween" else "horizons_ms"
-    result = {key: [spec.transition] if spec.task == "inbetween" else list(HORIZONS_MS), **result}
+    result = {key: [spec.transition] if spec.task == "inbetween" else list(_horizons(spec)), **result}
     extra = {"occluded": {"occlusion": spec.occlusion}, "completion": {"completion_visible": spec.completion}}
     result.update(extra.get(spec.task, {}))
     result["joints"] = len(joints)
@@ -179,7 +179,12 @@ def _score(spec: EvalSpec, pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
         frames = slice(spec.t_obs, spec.t_obs + spec.transition)
         return np.array([per_frame_mpjpe(pred[:, frames], truth[:, frames]).mean()])
     future = slice(spec.t_obs, spec.t_obs + spec.t_pred)
-    return mpjpe_at(pred[:, future], truth[:, future], horizon_frames(HORIZONS_MS, spec.fps))
+    return mpjpe_at(pred[:, future], truth[:, future], horizon_frames(_horizons(spec), spec.fps))
+
+
+def _horizons(spec: EvalSpec) -> tuple[int, ...]:
+    """The protocol horizons [ms] that fall within the predicted frames."""
+    return tuple(h for h, f in zip(HORIZONS_MS, horizon_frames(HORIZONS_MS, spec.fps)) if f <= spec.t_pred)
 
 
 def format_table(result: dict) -> str:
