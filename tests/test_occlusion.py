@@ -1,0 +1,219 @@
+"""Tests for sim.occlusion: seeded statistics of each stage, the pipeline, and line of sight in a MuJoCo scene."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from sim.human import VISUAL_GEOM_GROUP, HumanReplay, build_human_spec
+from sim.occlusion import (
+    Delay,
+    FrameDrops,
+    GaussianNoise,
+    JointDropout,
+    LimbBursts,
+    LineOfSight,
+    OcclusionPipeline,
+    Stage,
+    limb_groups,
+)
+from unimask.data.synthetic import idle
+from unimask.skeleton import Skeleton, h36m_skeleton
+
+DT = 0.04  # control period [s] (25 Hz)
+SKELETON = h36m_skeleton(32)
+J = SKELETON.num_joints
+CAMERA_FRONT = np.array([2.5, 0.0, 1.3])  # in front of the human, who faces +x [m]
+CAMERA_LEFT = np.array([0.0, 2.5, 1.3])  # on the human's left (+y) [m]
+
+
+def _masks(pipeline: OcclusionPipeline, steps: int, positions: np.ndarray | None = None) -> np.ndarray:
+    """(steps, J) visibility masks of a pipeline fed a constant pose."""
+    positions = np.zeros((J, 3)) if positions is None else positions
+    return np.array([pipeline(k * DT, positions).visible for k in range(steps)])
+
+
+def _runs(hidden: np.ndarray) -> list[int]:
+    """Lengths of the runs of True in a 1-D bool array, except a run cut off by the end."""
+    padded = np.concatenate([[False], hidden, [False]]).astype(int)
+    starts, ends = np.flatnonzero(np.diff(padded) == 1), np.flatnonzero(np.diff(padded) == -1)
+    lengths = list(ends - starts)
+    return lengths[:-1] if hidden[-1] else lengths
+
+
+# --- random stages -------------------------------------------------------------------------------
+
+
+def test_joint_dropout_rate() -> None:
+    masks = _masks(OcclusionPipeline([JointDropout(0.3)], seed=1), 3000)
+    assert abs((~masks).mean() - 0.3) < 0.01
+
+
+def test_limb_bursts_rate_and_mean_burst_length() -> None:
+    p, mean_burst_s = 0.2, 0.5
+    groups = limb_groups(SKELETON)
+    masks = _masks(OcclusionPipeline([LimbBursts(p, mean_burst_s, groups, DT)], seed=2), 20000)
+    hidden_fraction, bursts = [], []
+    for joints in groups.values():
+        group_hidden = ~masks[:, joints]
+        assert (group_hidden == group_hidden[:, :1]).all()  # a whole group at a time
+        hidden_fraction.append(group_hidden[:, 0].mean())
+        bursts += _runs(group_hidden[:, 0])
+    assert abs(np.mean(hidden_fraction) - p) < 0.02
+    assert np.mean(bursts) * DT == pytest.approx(mean_burst_s, rel=0.1)
+
+
+def test_limb_bursts_transition_probabilities_and_limits() -> None:
+    bursts = LimbBursts(0.2, 0.5, {"all": range(J)}, DT)
+    assert bursts.p_end == pytest.approx(DT / 0.5)
+    assert bursts.p_start / (bursts.p_start + bursts.p_end) == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="at least dt"):
+        LimbBursts(0.2, 0.01, {"all": range(J)}, DT)
+    with pytest.raises(ValueError, match="use p <="):
+        LimbBursts(0.95, DT, {"all": range(J)}, DT)
+    with pytest.raises(ValueError, match=r"\[0, 1\)"):
+        LimbBursts(1.0, 0.5, {"all": range(J)}, DT)
+
+
+def test_same_seed_same_masks() -> None:
+    def pipeline(seed: int) -> OcclusionPipeline:
+        return OcclusionPipeline([JointDropout(0.1), LimbBursts(0.2, 0.3, limb_groups(SKELETON), DT),
+                                  FrameDrops(0.05)], seed=seed)
+
+    first = _masks(pipeline(7), 300)
+    np.testing.assert_array_equal(first, _masks(pipeline(7), 300))
+    assert (first != _masks(pipeline(8), 300)).any()
+    again = pipeline(8)
+    _masks(again, 50)
+    again.reset(7)
+    np.testing.assert_array_equal(first, _masks(again, 300))
+
+
+def test_gaussian_noise_statistics() -> None:
+    pipeline = OcclusionPipeline([GaussianNoise(0.02)], seed=3)
+    truth = np.arange(J * 3, dtype=float).reshape(J, 3) / 10.0
+    noise = np.array([pipeline(k * DT, truth).positions - truth for k in range(2000)])
+    assert abs(noise.mean()) < 5e-4
+    assert noise.std() == pytest.approx(0.02, rel=0.02)
+
+
+def test_delay_shifts_by_whole_steps() -> None:
+    delay = Delay(0.12, DT)
+    assert delay.steps == 3
+    pipeline = OcclusionPipeline([delay], seed=0)
+    for k in range(10):
+        positions = np.full((J, 3), float(k))
+        visible = np.arange(J) % (k + 2) != 0  # a different mask every step
+        out = pipeline(k * DT, positions, visible)
+        if k < 3:
+            assert not out.visible.any()
+        else:
+            expected_visible = np.arange(J) % (k - 3 + 2) != 0
+            np.testing.assert_array_equal(out.visible, expected_visible)
+            np.testing.assert_array_equal(out.positions[expected_visible], float(k - 3))
+
+
+def test_frame_drops_rate_whole_frames() -> None:
+    masks = _masks(OcclusionPipeline([FrameDrops(0.25)], seed=4), 6000)
+    assert ((masks.all(1)) | (~masks).all(1)).all()
+    assert abs((~masks[:, 0]).mean() - 0.25) < 0.02
+
+
+def test_pipeline_hides_with_nan_and_checks_input() -> None:
+    out = OcclusionPipeline([JointDropout(0.5)], seed=5)(0.0, np.ones((J, 3)))
+    assert np.isnan(out.positions[~out.visible]).all() and np.isfinite(out.positions[out.visible]).all()
+    with pytest.raises(ValueError, match=r"\(J, 3\)"):
+        OcclusionPipeline([])(0.0, np.ones(J))
+    with pytest.raises(TypeError, match="expected Stage instances"):
+        OcclusionPipeline([lambda t, p, v: (p, v)])  # type: ignore[list-item]
+    with pytest.raises(RuntimeError, match="reset"):
+        JointDropout(0.1)(0.0, np.ones((J, 3)), np.ones(J, bool))
+
+
+# --- line of sight -------------------------------------------------------------------------------
+
+
+def _descendants(skeleton: Skeleton, joint: int) -> list[int]:
+    """The joint and every joint below it (parents precede children)."""
+    below = [joint]
+    for j in range(joint + 1, skeleton.num_joints):
+        if skeleton.parents[j] in below:
+            below.append(j)
+    return below
+
+
+def _scene(box: tuple[np.ndarray, np.ndarray, int] | None = None) -> tuple[LineOfSight, np.ndarray, HumanReplay]:
+    """The idle clip's first pose at the origin, facing +x; optionally a static box (centre, half sizes, group)."""
+    clip = idle(duration=0.2, seed=0)
+    spec = build_human_spec(clip.skeleton)
+    if box is not None:
+        center, half, group = box
+        bits = 0 if group == VISUAL_GEOM_GROUP else 1
+        spec.worldbody.add_geom(name="box", type=mujoco.mjtGeom.mjGEOM_BOX, pos=center, size=half, group=group,
+                                contype=bits, conaffinity=bits)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    replay = HumanReplay(model, data, clip.skeleton, clip)
+    replay.set_time(0.0)
+    return LineOfSight(model, data, replay.layout, CAMERA_FRONT), replay.joint_positions_world(), replay
+
+
+def _box_in_front_of(joints: list[int], positions: np.ndarray, x_box: float = 0.35) -> tuple[np.ndarray, np.ndarray]:
+    """A thin box at x = x_box covering the camera's rays to ``joints`` with 1.5 cm to spare (centre, half sizes)."""
+    fraction = (x_box - CAMERA_FRONT[0]) / (positions[joints, 0] - CAMERA_FRONT[0])
+    crossings = CAMERA_FRONT + fraction[:, None] * (positions[joints] - CAMERA_FRONT)
+    low, high = crossings.min(0) - 0.015, crossings.max(0) + 0.015
+    center, half = (low + high) / 2.0, (high - low) / 2.0
+    center[0], half[0] = x_box, 0.02
+    return center, half
+
+
+def test_line_of_sight_front_view_sees_everything() -> None:
+    los, positions, _ = _scene()
+    assert los.visible_from_camera(positions).all()
+
+
+def test_box_hides_exactly_the_right_forearm() -> None:
+    _, positions, _ = _scene()
+    forearm = _descendants(SKELETON, SKELETON.index("RightForeArm"))  # elbow, wrist, hand, thumb
+    center, half = _box_in_front_of(forearm, positions)
+    los, positions_box, _ = _scene((center, half, 0))
+    np.testing.assert_allclose(positions_box, positions)
+    out = OcclusionPipeline([los])(0.0, positions_box)
+    assert sorted(np.flatnonzero(~out.visible)) == sorted(forearm)
+    # the same box as a visual-only geom occludes nothing
+    los_visual, positions_visual, _ = _scene((center, half, VISUAL_GEOM_GROUP))
+    assert los_visual.visible_from_camera(positions_visual).all()
+
+
+def test_other_limbs_occlude_but_own_limb_does_not() -> None:
+    los, positions, _ = _scene()
+    los.camera_pos_world = CAMERA_LEFT  # the body's left side: the trunk and left arm are in front
+    visible = los.visible_from_camera(positions)
+    right_arm = [SKELETON.index(n) for n in ("RightArm", "RightForeArm", "RightHand", "R_Wrist_End")]
+    assert not visible[right_arm].any()
+    left_arm = [SKELETON.index(n) for n in ("LeftArm", "LeftForeArm", "LeftHand")]
+    assert visible[left_arm].all()
+
+
+def test_own_limb_never_occludes_its_joints() -> None:
+    los, positions, _ = _scene()
+    fingertip = positions[SKELETON.index("R_Wrist_End")]
+    los.camera_pos_world = fingertip + np.array([0.0, 0.0, -0.4])  # below the hand, looking up the arm
+    right_arm = [SKELETON.index(n) for n in ("RightArm", "RightForeArm", "RightHand")]
+    assert los.visible_from_camera(positions)[right_arm].all()
+    hit_limbs = {los.layout.limbs[los.layout.geom_limb[g]] for g in los._geom_id[right_arm]}
+    assert hit_limbs == {"right_arm"}  # every ray first met the arm itself ...
+    depth = np.linalg.norm(positions[right_arm] - los.camera_pos_world, axis=-1)
+    assert (los._dist[right_arm] < depth - los.layout.joint_radius[right_arm] - 0.1).all()  # ... well before
+
+
+def test_line_of_sight_is_deterministic_and_checks_groups() -> None:
+    los, positions, _ = _scene()
+    assert isinstance(los, Stage)
+    first = OcclusionPipeline([los], seed=1)(0.0, positions).visible
+    second = OcclusionPipeline([los], seed=2)(0.0, positions).visible
+    np.testing.assert_array_equal(first, second)
+    with pytest.raises(ValueError, match="geomgroup"):
+        LineOfSight(los.model, los.data, los.layout, CAMERA_FRONT, geomgroup=(1, 1))
