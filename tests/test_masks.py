@@ -2,6 +2,7 @@ import pytest
 import torch
 
 from unimask.masks import (
+    HINT_PROBABILITY,
     TASKS,
     TrainingMaskConfig,
     completion_mask,
@@ -144,7 +145,13 @@ def test_training_mask_curriculum_reveals_future_early_and_is_seeded():
     visible, task = sample_training_mask(512, 35, PARTITION, step=0, total_steps=100, config=cfg, generator=7)
     assert (task == 0).all()
     assert visible[:, : cfg.t_obs].all() and _patches_whole(visible, PARTITION)
-    assert abs(visible[:, cfg.t_obs:].float().mean().item() - 0.15) < 0.01
+    future = visible[:, cfg.t_obs:]
+    hinted = future.flatten(1).any(1)
+    # the curriculum works per window: 15% of windows get hints (about half their targets), the rest none
+    assert abs(hinted.float().mean().item() - 0.15) < 0.05
+    assert abs(future[hinted].float().mean().item() - HINT_PROBABILITY) < 0.05
+    late = sample_training_mask(512, 35, PARTITION, step=100, total_steps=100, config=cfg, generator=7)
+    assert not late.visible[:, cfg.t_obs:].any()
     again = sample_training_mask(512, 35, PARTITION, step=0, total_steps=100, config=cfg, generator=7)
     assert torch.equal(visible, again.visible)
 

@@ -259,13 +259,20 @@ def limb_bursts(
 # --- training ----------------------------------------------------------------------------------------
 
 
+HINT_PROBABILITY = 0.5  # per target token, in the curriculum's easier windows
+
+
 def curriculum_probability(step: int, total_steps: int, start: float = 0.85, end: float = 1.0) -> float:
     """Masking probability of the training curriculum at ``step``: linear from ``start`` to ``end``.
 
-    It is the probability that a token the task hides (a future token when forecasting, a transition
-    token when inbetweening) stays hidden; with probability ``1 - p`` it is revealed. Training thus starts
-    with 15% of the targets given as hints and ends on the pure task (see :func:`sample_training_mask`).
-    Steps beyond ``total_steps`` keep ``end``.
+    It is the probability that a window gets its task's full mask (every future token hidden when
+    forecasting, every transition token when inbetweening); with probability ``1 - p`` the window is an
+    easier, partially revealed one, each target token given as a hint with probability
+    :data:`HINT_PROBABILITY`. Training thus starts with 15% easier windows and ends on the pure task (see
+    :func:`sample_training_mask`). Steps beyond ``total_steps`` keep ``end``.
+
+    Per window rather than per token: revealing 15% of the *tokens* would leave almost no window with its
+    whole future hidden (0.85^125 for 25 frames × 5 patches), and a model trained so only interpolates.
     """
     if total_steps <= 0:
         return end
@@ -351,9 +358,10 @@ def sample_training_mask(
     - completion: forecast with ``completion_visible_fraction`` of the future tokens revealed;
     - occluded_forecast: forecast, then joint dropout and per-limb bursts on the observed frames.
 
-    Curriculum (forecast, inbetween, occluded_forecast): every token the task hides stays hidden with
-    probability ``curriculum_probability(step, total_steps, curriculum_start, curriculum_end)`` and is
-    revealed otherwise. Completion keeps its own fraction.
+    Curriculum (forecast, inbetween, occluded_forecast): a window keeps its task's full mask with
+    probability ``curriculum_probability(step, total_steps, curriculum_start, curriculum_end)``; otherwise
+    each token the task hides is revealed with probability :data:`HINT_PROBABILITY`. Completion keeps its
+    own fraction.
 
     Args:
         batch: windows B.
@@ -391,7 +399,8 @@ def sample_training_mask(
 
     # Curriculum: reveal each task-hidden token with probability 1 - p; completion: an exact fraction.
     p_mask = curriculum_probability(step, total_steps, cfg.curriculum_start, cfg.curriculum_end)
-    hints = (_rand((batch, window, num_patches), gen, device) >= p_mask) & ~base_tokens
+    easier = _rand((batch, 1, 1), gen, device) >= p_mask  # windows that get hints this step
+    hints = easier & (_rand((batch, window, num_patches), gen, device) < HINT_PROBABILITY) & ~base_tokens
     fraction = torch.full((batch,), cfg.completion_visible_fraction, device=device)
     completion = _reveal_exact(~base_tokens, fraction, gen)
     is_completion = (task == TASKS.index("completion")).view(batch, 1, 1)
