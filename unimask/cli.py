@@ -63,6 +63,10 @@ def build_parser() -> CliParser:
     tr.add_argument("--steps", type=int, help="override the number of optimisation steps")
     tr.add_argument("--until", type=int, help="stop after this step (resume later with --resume)")
 
+    cu = sub.add_parser("curves", help="plot a checkpoint's training curves as PNG")
+    cu.add_argument("checkpoint", type=Path)
+    cu.add_argument("--out", type=Path, required=True)
+
     be = sub.add_parser("bench", help="measure speed")
     be.add_argument("what", nargs="?", choices=("model", "data"), default="model")
     be.add_argument("--root", type=Path, help="Human3.6M folder (bench data: time to prepare training windows)")
@@ -117,7 +121,13 @@ def _cmd_bench(args) -> None:
         write_json_atomic(args.json, result)
 
 
-COMMANDS = {"eval": _cmd_eval, "train": _cmd_train, "bench": _cmd_bench}
+def _cmd_curves(args) -> None:
+    from unimask.plots import plot_training_curves
+
+    print(f"wrote {plot_training_curves(args.checkpoint, args.out)}")
+
+
+COMMANDS = {"eval": _cmd_eval, "train": _cmd_train, "bench": _cmd_bench, "curves": _cmd_curves}
 
 
 def run_cli(prog: str, commands: dict, parser: argparse.ArgumentParser, argv: list[str] | None) -> int:

@@ -105,6 +105,7 @@ class TrainConfig:
     preset: str = "tiny"
     seed: int = 0
     out: str = ""
+    init: str = ""  # checkpoint (file or shipped name) whose weights start the run (fine-tuning)
     val_every: int = 500
     log_every: int = 50
     model: ModelConfig = field(default_factory=lambda: PRESETS["tiny"])
@@ -378,7 +379,9 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
     val = validation_windows(cfg, skeleton)
     torch.manual_seed(cfg.seed)
     model = UniMaskM(cfg.model, skeleton)
-    model.set_normalisation(*normalisation_stats(sources, cfg, skeleton))
+    if cfg.init:
+        _load_initial_weights(model, cfg.init)
+    model.set_normalisation(*normalisation_stats(sources, cfg, skeleton))  # of this run's data and frame
     model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     history: dict[str, list] = {"step": [], "loss_mm": [], "lr": [], "val_step": [], "val_mpjpe_mm": []}
@@ -449,6 +452,17 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
     if world > 1:
         dist.destroy_process_group()
     return {"best_val_mean_mm": best, "history": history, "wall_s": wall, "out": str(out)}
+
+
+def _load_initial_weights(model: UniMaskM, init: str) -> None:
+    """Start from a checkpoint's weights; its model config must equal this run's."""
+    from unimask.online import CheckpointError, resolve_checkpoint
+
+    path = resolve_checkpoint(init)
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    if state.get("model_config") != dataclasses.asdict(model.config):
+        raise CheckpointError(f"{path}: init checkpoint's model config differs from this run's [model]")
+    model.load_state_dict(state["model"])
 
 
 def _hardware(device: str, world: int) -> str:
