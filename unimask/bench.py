@@ -89,7 +89,7 @@ def bench_data(root: Path | None, batch: int = 4096, repeats: int = 20) -> dict:
               "fk_torch_poses_per_s": round(batch / float(np.median(fk_s)))}
     if root is not None:
         from unimask.data import h36m
-        from unimask.train import WindowSource
+        from unimask.data.windows import WindowSource
 
         t0 = time.perf_counter()
         with warnings.catch_warnings():

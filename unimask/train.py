@@ -24,8 +24,7 @@ from tqdm import tqdm
 from unimask import __version__
 from unimask.config import PRESETS, ConfigError, ModelConfig, load_dataclass, load_toml
 from unimask.data import h36m
-from unimask.data.expmap import Sequence
-from unimask.data.windows import h36m_test_starts
+from unimask.data.windows import WindowSource, h36m_test_starts
 from unimask.masks import TrainingMaskConfig, forecast_mask, sample_training_mask
 from unimask.metrics import HORIZONS_MS, horizon_frames, mpjpe_at
 from unimask.model import UniMaskM
@@ -167,37 +166,6 @@ def _toml_value(v) -> str:
 
 
 # --- data --------------------------------------------------------------------------------------------
-
-
-@dataclass
-class WindowSource:
-    """Frames of many sequences concatenated, and the starts of every valid window (no copies per window).
-
-    Attributes:
-        frames: (F, J, 3) float32 positions [m] of the predicted joints.
-        starts: (N,) int64 indices into ``frames`` where a full window begins.
-    """
-
-    frames: torch.Tensor
-    starts: torch.Tensor
-
-    @classmethod
-    def from_sequences(cls, sequences: list[Sequence], skeleton: Skeleton, window: int, stride: int) -> WindowSource:
-        frames, starts, offset = [], [], 0
-        for seq in sequences:
-            n = seq.num_frames
-            frames.append(seq.positions[:, list(skeleton.predicted)].astype(np.float32))
-            if n >= window:
-                starts.append(offset + np.arange(0, n - window + 1, stride))
-            offset += n
-        if not starts:
-            raise ConfigError(f"no sequence is at least {window} frames long")
-        return cls(torch.from_numpy(np.concatenate(frames)), torch.from_numpy(np.concatenate(starts)).long())
-
-    def sample(self, count: int, window: int, generator: torch.Generator) -> torch.Tensor:
-        """(count, T, J, 3) windows drawn uniformly."""
-        pick = self.starts[torch.randint(len(self.starts), (count,), generator=generator)]
-        return self.frames[pick[:, None] + torch.arange(window)]
 
 
 def to_world_frame(x: torch.Tensor, t_obs: int, reference: int, yaw: torch.Tensor | None = None) -> torch.Tensor:

@@ -11,9 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 from numpy.lib.stride_tricks import sliding_window_view
 
 from unimask.data.expmap import DataError, Sequence
+from unimask.skeleton import Skeleton
 
 __all__ = [
     "PROTOCOL_CONTEXT",
@@ -23,6 +25,7 @@ __all__ = [
     "protocol_windows",
     "sliding_windows",
     "training_windows",
+    "WindowSource",
 ]
 
 PROTOCOL_CONTEXT = 50  # frames before the first predicted frame in a protocol window
@@ -129,3 +132,34 @@ def training_windows(sequences: list[Sequence], length: int, stride: int = 1, jo
         pos = seq.positions if joints is None else seq.positions[:, list(joints)]
         parts.append(sliding_windows(pos.astype(np.float32), length, stride))
     return np.concatenate(parts) if parts else np.empty((0, length, 0, 3), np.float32)
+
+
+@dataclass
+class WindowSource:
+    """Frames of many sequences concatenated, and the starts of every valid window (no copies per window).
+
+    Attributes:
+        frames: (F, J, 3) float32 positions [m] of the predicted joints.
+        starts: (N,) int64 indices into ``frames`` where a full window begins.
+    """
+
+    frames: torch.Tensor
+    starts: torch.Tensor
+
+    @classmethod
+    def from_sequences(cls, sequences: list[Sequence], skeleton: Skeleton, window: int, stride: int) -> WindowSource:
+        frames, starts, offset = [], [], 0
+        for seq in sequences:
+            n = seq.num_frames
+            frames.append(seq.positions[:, list(skeleton.predicted)].astype(np.float32))
+            if n >= window:
+                starts.append(offset + np.arange(0, n - window + 1, stride))
+            offset += n
+        if not starts:
+            raise DataError(f"no sequence is at least {window} frames long")
+        return cls(torch.from_numpy(np.concatenate(frames)), torch.from_numpy(np.concatenate(starts)).long())
+
+    def sample(self, count: int, window: int, generator: torch.Generator) -> torch.Tensor:
+        """(count, T, J, 3) windows drawn uniformly."""
+        pick = self.starts[torch.randint(len(self.starts), (count,), generator=generator)]
+        return self.frames[pick[:, None] + torch.arange(window)]
