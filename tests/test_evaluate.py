@@ -60,3 +60,16 @@ def test_bad_spec_names_the_options():
         EvalSpec(task="dance")
     with pytest.raises(ValueError, match="h36m, cmu"):
         EvalSpec(dataset="kitti")
+
+
+def test_world_frame_keeps_root_motion():
+    from unimask.evaluate import load_test_sequences
+
+    spec_b, spec_w = EvalSpec(dataset="synthetic"), EvalSpec(dataset="synthetic", frame="world")
+    bench = evaluate(spec_b, load_test_sequences("synthetic", None), {"zv": ZeroVelocity()})
+    world = evaluate(spec_w, load_test_sequences("synthetic", None, frame="world"), {"zv": ZeroVelocity()})
+    assert world["joints"] == 22 and world["frame"] == "world"
+    walk_b, walk_w = bench["rows"]["zv"]["per_action"]["walk"], world["rows"]["zv"]["per_action"]["walk"]
+    assert walk_w[-1] > 3 * walk_b[-1]  # 1 s of walking forward is far from the last pose
+    idle_w = world["rows"]["zv"]["per_action"]["idle"]
+    assert idle_w[0] < 5.0  # standing still: zero-velocity is nearly exact in either frame

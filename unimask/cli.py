@@ -51,6 +51,8 @@ def build_parser() -> CliParser:
     ev.add_argument("--transition", type=int, default=15, help="inbetween transition length [frames]")
     ev.add_argument("--joints", type=int, help="scored joints: 32 or 22 (h36m), 38 or 25 (cmu)")
     ev.add_argument("--seed", type=int, default=0, help="seed of the occlusion/completion masks")
+    ev.add_argument("--frame", choices=("benchmark", "world"), default="benchmark",
+                    help="benchmark: root zeroed (the published tables); world: root motion kept (the testbed)")
     ev.add_argument("--json", type=Path, help="write the results here")
 
     tr = sub.add_parser("train", help="train a model from a TOML config")
@@ -90,13 +92,14 @@ def _cmd_eval(args) -> None:
     if args.checkpoint is not None:
         from unimask.online import load_predictor
 
-        model_predictor = load_predictor(args.checkpoint, frame="benchmark")
+        model_predictor = load_predictor(args.checkpoint, frame=args.frame)
         predictors["model"] = model_predictor
         checkpoint_name = model_predictor.checkpoint_name
         t_obs, t_pred = int(model_predictor.meta["t_obs"]), int(model_predictor.meta["t_pred"])
     spec = EvalSpec(dataset=args.dataset, task=args.task, occlusion=args.occlusion, completion=args.completion,
-                    transition=args.transition, joints=args.joints, seed=args.seed, t_obs=t_obs, t_pred=t_pred)
-    sequences = load_test_sequences(args.dataset, args.root, seed=args.seed)
+                    transition=args.transition, joints=args.joints, seed=args.seed, t_obs=t_obs, t_pred=t_pred,
+                    frame=args.frame)
+    sequences = load_test_sequences(args.dataset, args.root, seed=args.seed, frame=args.frame)
     result = evaluate(spec, sequences, predictors)
     if checkpoint_name:
         result["rows"]["model"]["checkpoint"] = checkpoint_name

@@ -45,6 +45,8 @@ class EvalSpec:
     joints: int | None = None  # scored joints: the full skeleton (default) or only the predicted ones
     seed: int = 0
     fps: float = 25.0
+    frame: str = "benchmark"  # "world": root motion kept, windows relative to the reference joint
+
 
     def __post_init__(self) -> None:
         if self.dataset not in DATASETS:
@@ -53,6 +55,8 @@ class EvalSpec:
             raise ValueError(f"unknown task {self.task!r}; expected one of {', '.join(TASKS)}")
         if not 0.0 <= self.occlusion <= 1.0 or not 0.0 <= self.completion <= 1.0:
             raise ValueError("occlusion and completion are probabilities in [0, 1]")
+        if self.frame not in ("benchmark", "world"):
+            raise ValueError(f"unknown frame {self.frame!r}; expected benchmark or world")
         if self.t_obs > PROTOCOL_CONTEXT:
             raise ValueError(f"t_obs {self.t_obs} exceeds the protocol context of {PROTOCOL_CONTEXT} frames")
 
@@ -65,6 +69,8 @@ def dataset_skeleton(dataset: str, joints: int | None = None) -> Skeleton:
 
 
 def scored_joints(spec: EvalSpec, skeleton: Skeleton) -> list[int]:
+    if spec.frame == "world":
+        return list(range(skeleton.num_predicted))
     full = _FULL_JOINTS[spec.dataset]
     if spec.joints in (None, full):
         return list(range(full))
@@ -73,15 +79,16 @@ def scored_joints(spec: EvalSpec, skeleton: Skeleton) -> list[int]:
     raise ValueError(f"--joints for {spec.dataset} must be {full} or {skeleton.num_predicted}, got {spec.joints}")
 
 
-def load_test_sequences(dataset: str, root: str | Path | None, seed: int = 0) -> list[Sequence]:
-    """The test split in the benchmark frame (built-in synthetic motion needs no root)."""
+def load_test_sequences(dataset: str, root: str | Path | None, seed: int = 0,
+                        frame: str = "benchmark") -> list[Sequence]:
+    """The test split in the given frame (built-in synthetic motion needs no root)."""
     if dataset == "h36m":
-        return h36m.load_split(root, "test")
+        return h36m.load_split(root, "test", frame=frame)
     if dataset == "cmu":
-        return cmu.load_split(root, "test")
+        return cmu.load_split(root, "test", frame=frame)
     from unimask.data.synthetic import benchmark_sequences
 
-    return benchmark_sequences(seed=seed)
+    return benchmark_sequences(seed=seed, frame=frame)
 
 
 def expand_to_full(pred: np.ndarray, truth_full: np.ndarray, skeleton: Skeleton, last_observed: int) -> np.ndarray:
@@ -132,6 +139,8 @@ def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Pr
     for action in protocol_windows(_protocol_of(spec.dataset), sequences, length):
         truth = action.windows[:, window]  # (N, T, J_full, 3) [m]; predictors work in metres
         visible = _task_mask(spec, len(truth), truth.shape[1], skeleton, generator)
+        if spec.frame == "world":  # relative to the reference joint in the last observed frame, as in training
+            truth = truth - truth[:, spec.t_obs - 1, skeleton.predicted[skeleton.reference_position()]][:, None, None]
         x = torch.from_numpy(truth[:, :, list(skeleton.predicted)]).float()
         total += len(truth)
         past_only = visible.clone()
@@ -139,8 +148,11 @@ def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Pr
         for name, predictor in predictors.items():
             seen = visible if getattr(predictor, "uses_future", True) else past_only
             pred = _predict_batched(predictor, x, seen, batch_size)
-            full = expand_to_full(pred, truth, skeleton, spec.t_obs - 1)
-            per_action[name][action.action] = _score(spec, full[:, :, joints], truth[:, :, joints]) * 1000.0  # mm
+            if spec.frame == "benchmark":
+                scored, target = expand_to_full(pred, truth, skeleton, spec.t_obs - 1), truth
+            else:  # the world frame scores the predicted joints only: the others move with the root there
+                scored, target = pred, truth[:, :, list(skeleton.predicted)]
+            per_action[name][action.action] = _score(spec, scored[:, :, joints], target[:, :, joints]) * 1000.0  # mm
     actions = list(next(iter(per_action.values())).keys())
     result = {
         "dataset": spec.dataset,
@@ -158,6 +170,7 @@ def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Pr
     extra = {"occluded": {"occlusion": spec.occlusion}, "completion": {"completion_visible": spec.completion}}
     result.update(extra.get(spec.task, {}))
     result["joints"] = len(joints)
+    result["frame"] = spec.frame
     return result
 
 

@@ -1039,9 +1039,9 @@ def _clips(seed: int) -> list[tuple[Clip, int]]:
     return clips
 
 
-def benchmark_sequences(seed: int = 0) -> list[Sequence]:
-    """The built-in evaluation set: two takes per motion, benchmark frame."""
-    return [clip_to_sequence(clip, "benchmark", take) for clip, take in _clips(seed)]
+def benchmark_sequences(seed: int = 0, frame: str = "benchmark") -> list[Sequence]:
+    """The built-in evaluation set: two takes per motion."""
+    return [clip_to_sequence(clip, frame, take) for clip, take in _clips(seed)]
 
 
 def training_sequences(frame: str = "benchmark", seed: int = 0, takes: int = 8) -> list[Sequence]:
