@@ -9,7 +9,7 @@ from sim.loop import STAGES, ClosedLoop, LoopConfig
 __all__ = ["bench_loop"]
 
 
-def bench_loop(predictor: str = "constant-velocity", steps: int = 250, warmup: int = 15) -> dict:
+def bench_loop(predictor: str = "h36m-world", steps: int = 250, warmup: int = 15) -> dict:
     """Run the default closed loop (reach-and-handover, bursty occlusion, line of sight, arm following the hand)
     for ``steps`` control steps and report per-stage medians [ms].
 

@@ -18,7 +18,7 @@ def build_parser() -> CliParser:
     parser = CliParser(prog="unimask-sim", description="MuJoCo testbed for motion predictors in closed loop.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=CliParser)
     be = sub.add_parser("bench", help="median cost per control step of each stage, and the real-time factor")
-    be.add_argument("--predictor", default="constant-velocity",
+    be.add_argument("--predictor", default="h36m-world",
                     help="zero-velocity, constant-velocity, a shipped checkpoint name or a checkpoint file")
     be.add_argument("--steps", type=int, default=250)
     be.add_argument("--json", type=Path, help="write the results here")

@@ -60,7 +60,7 @@ class LoopConfig:
     motion: str = "reach_handover"
     motion_kwargs: dict = field(default_factory=dict)
     human_position: tuple[float, float] = (0.0, 0.0)
-    predictor: str = "constant-velocity"
+    predictor: str = "h36m-world"
     burst_p: float = 0.3
     burst_s: float = 0.4
     line_of_sight: bool = True

@@ -29,3 +29,14 @@ def test_h36m_forecast_beats_zero_velocity_on_builtin_motion():
                       {"zero-velocity": ZeroVelocity(), "model": model})
     zv, ours = result["rows"]["zero-velocity"]["average"], result["rows"]["model"]["average"]
     assert ours[3] < 0.8 * zv[3]  # 400 ms
+
+
+@pytest.mark.skipif("h36m-world" not in SHIPPED, reason="h36m-world is not shipped")
+def test_h36m_world_beats_zero_velocity_in_the_world_frame_and_keeps_idle_still():
+    model = load_predictor("h36m-world", frame="world")
+    spec = EvalSpec(dataset="synthetic", frame="world")
+    result = evaluate(spec, load_test_sequences("synthetic", None, frame="world"),
+                      {"zero-velocity": ZeroVelocity(), "model": model})
+    zv, ours = result["rows"]["zero-velocity"], result["rows"]["model"]
+    assert ours["average"][3] < 0.5 * zv["average"][3]  # 400 ms
+    assert ours["per_action"]["idle"][0] < 2.0  # co-trained on the built-in motions: a still pose stays still
