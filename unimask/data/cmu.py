@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from unimask.data.expmap import DataError, Frame, Sequence, expmap_to_positions, read_expmap_file
+from unimask.data.expmap import DataError, Frame, Sequence, check_selection, expmap_to_positions, read_expmap_file
 from unimask.skeleton import cmu_skeleton
 
 __all__ = ["ACTIONS", "SPLITS", "load_sequence", "load_split"]
@@ -42,12 +42,7 @@ def load_split(
 ) -> list[Sequence]:
     """All takes found under ``root/<split>/<action>/``, sorted by action and take number."""
     root = Path(root).expanduser()
-    if split not in SPLITS:
-        raise ValueError(f"unknown split {split!r}; expected one of {', '.join(SPLITS)}")
-    actions = ACTIONS if actions is None else actions
-    unknown = [a for a in actions if a not in ACTIONS]
-    if unknown:
-        raise ValueError(f"unknown CMU action(s) {unknown}; expected some of {', '.join(ACTIONS)}")
+    actions = check_selection("CMU", split, SPLITS, actions, ACTIONS)
     folder = root / SPLITS[split]
     if not folder.is_dir():
         raise DataError(f"{folder}: no such folder; expected the CMU exp-map release with train/ and test/")

@@ -156,6 +156,17 @@ def expmap_to_positions(
     return fk(skeleton, local, root_pos * unit_m)
 
 
+def check_selection(dataset: str, split: str, splits, actions, all_actions) -> tuple[str, ...]:
+    """Validate a split name and an action subset (None = all); errors list the valid names."""
+    if split not in splits:
+        raise ValueError(f"unknown split {split!r}; expected one of {', '.join(splits)}")
+    actions = tuple(all_actions) if actions is None else tuple(actions)
+    unknown = [a for a in actions if a not in all_actions]
+    if unknown:
+        raise ValueError(f"unknown {dataset} action(s) {unknown}; expected some of {', '.join(all_actions)}")
+    return actions
+
+
 def warn_missing(path: Path, what: str) -> None:
     """A missing take is a warning that names it, never a silent skip."""
     warnings.warn(f"{path}: missing {what}; skipped", stacklevel=3)

@@ -4,7 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from unimask.data.expmap import DataError, Frame, Sequence, expmap_to_positions, read_expmap_file, warn_missing
+from unimask.data.expmap import (
+    DataError,
+    Frame,
+    Sequence,
+    check_selection,
+    expmap_to_positions,
+    read_expmap_file,
+    warn_missing,
+)
 from unimask.skeleton import h36m_skeleton
 
 __all__ = ["ACTIONS", "SPLITS", "RECORDED_FPS", "load_sequence", "load_split"]
@@ -43,12 +51,7 @@ def load_split(
         DataError: the folder does not exist or holds none of the split's files.
     """
     root = Path(root).expanduser()
-    if split not in SPLITS:
-        raise ValueError(f"unknown split {split!r}; expected one of {', '.join(SPLITS)}")
-    actions = ACTIONS if actions is None else actions
-    unknown = [a for a in actions if a not in ACTIONS]
-    if unknown:
-        raise ValueError(f"unknown Human3.6M action(s) {unknown}; expected some of {', '.join(ACTIONS)}")
+    actions = check_selection("Human3.6M", split, SPLITS, actions, ACTIONS)
     if not root.is_dir():
         raise DataError(f"{root}: no such folder; expected the exp-map release with S1, S5, ... inside")
     sequences = []
