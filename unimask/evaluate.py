@@ -61,8 +61,8 @@ class EvalSpec:
             raise ValueError(f"t_obs {self.t_obs} exceeds the protocol context of {PROTOCOL_CONTEXT} frames")
 
 
-def dataset_skeleton(dataset: str, joints: int | None = None) -> Skeleton:
-    """The predicted-joint skeleton of a dataset; ``joints`` is accepted as the full or predicted count."""
+def dataset_skeleton(dataset: str) -> Skeleton:
+    """The predicted-joint skeleton of a dataset."""
     if dataset == "cmu":
         return cmu_skeleton()
     return h36m_skeleton(22)
@@ -101,7 +101,7 @@ def expand_to_full(pred: np.ndarray, truth_full: np.ndarray, skeleton: Skeleton,
     return full
 
 
-def _task_mask(spec: EvalSpec, batch: int, num_frames: int, skeleton: Skeleton, generator) -> torch.Tensor:
+def _task_mask(spec: EvalSpec, batch: int, skeleton: Skeleton, generator) -> torch.Tensor:
     num_joints = skeleton.num_predicted
     if spec.task == "inbetween":
         return masks.inbetween_mask(batch, spec.t_obs, spec.transition, num_joints)
@@ -138,7 +138,7 @@ def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Pr
     total = 0
     for action in protocol_windows(_protocol_of(spec.dataset), sequences, length):
         truth = action.windows[:, window]  # (N, T, J_full, 3) [m]; predictors work in metres
-        visible = _task_mask(spec, len(truth), truth.shape[1], skeleton, generator)
+        visible = _task_mask(spec, len(truth), skeleton, generator)
         if spec.frame == "world":  # relative to the reference joint in the last observed frame, as in training
             truth = truth - truth[:, spec.t_obs - 1, skeleton.predicted[skeleton.reference_position()]][:, None, None]
         x = torch.from_numpy(truth[:, :, list(skeleton.predicted)]).float()

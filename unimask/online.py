@@ -17,7 +17,6 @@ import torch
 
 from unimask.baselines import Predictor
 from unimask.config import ModelConfig
-from unimask.fill import fill_missing
 from unimask.model import UniMaskM
 from unimask.skeleton import Skeleton
 
@@ -201,16 +200,20 @@ class StreamingPredictor:
         missing = self.t_obs - min(self._count, self.t_obs)
         if missing:  # start-up: too few frames yet; the missing ones are hidden
             visible[:missing] = False
+        origin = torch.from_numpy(self._reference_origin(poses, visible))
         window = self.t_obs + self.t_pred
         x = torch.zeros(1, window, self.num_joints, 3, dtype=torch.float64)
         x[0, : self.t_obs] = torch.from_numpy(poses)
         vis = torch.zeros(1, window, self.num_joints, dtype=torch.bool)
         vis[0, : self.t_obs] = torch.from_numpy(visible)
-        origin = fill_missing(x, vis)[0, self.t_obs - 1, self.reference_joint].clone()
-        if not vis.any():
-            origin = torch.zeros(3, dtype=torch.float64)
         out = self.predictor(x - origin, vis)[0] + origin
         out = out.numpy()
         latency = (time.perf_counter() - start) * 1000.0
         self.latencies_ms.append(latency)
         return Prediction(out[self.t_obs - 1], out[self.t_obs :], latency)
+
+    def _reference_origin(self, poses: np.ndarray, visible: np.ndarray) -> np.ndarray:
+        """Latest visible reading of the reference joint (what filling would give at the last frame);
+        zero when it was never seen in the buffer."""
+        seen = np.flatnonzero(visible[:, self.reference_joint])
+        return poses[seen[-1], self.reference_joint].copy() if len(seen) else np.zeros(3)
