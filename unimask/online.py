@@ -135,7 +135,10 @@ class StreamingPredictor:
     """Observed poses and visibility masks in a ring buffer → reconstruction of now + forecast.
 
     Copes with fewer frames than the window at start-up (the first frame is repeated backwards, hidden) and
-    with wholly hidden frames (filled from the neighbours the buffer holds). Positions are in the world
+    with wholly hidden frames (filled from the neighbours the buffer holds). A joint hidden for longer than
+    the window keeps its last reading: it is entered as seen at the window's oldest frame, so the predictor
+    still knows roughly where the limb was (without it, a long occlusion burst left the limb with no
+    information at all, and the filled window put it at the reference joint). Positions are in the world
     frame; for the network they are taken relative to the reference joint's position in the latest frame
     (filled if it is occluded), as in training.
     """
@@ -149,6 +152,8 @@ class StreamingPredictor:
         self._visible = np.zeros((t_obs, num_joints), bool)
         self._count = 0
         self._last_t = -np.inf
+        self._last_seen = np.zeros((num_joints, 3))
+        self._ever_seen = np.zeros(num_joints, bool)
         self.latencies_ms: list[float] = []
 
     @classmethod
@@ -172,6 +177,7 @@ class StreamingPredictor:
     def reset(self) -> None:
         self._count, self._last_t = 0, -np.inf
         self._visible[:] = False
+        self._ever_seen[:] = False
 
     def observe(self, positions: np.ndarray, mask: np.ndarray, t: float) -> None:
         """Add one frame: positions (J, 3) [m] (hidden entries may hold anything, even NaN), mask (J,)
@@ -188,6 +194,8 @@ class StreamingPredictor:
         self._visible = np.roll(self._visible, -1, axis=0)
         self._poses[-1] = np.where(mask[:, None], positions, 0.0)
         self._visible[-1] = mask
+        self._last_seen[mask] = positions[mask]
+        self._ever_seen |= mask
         self._count += 1
         self._last_t = t
 
@@ -200,6 +208,8 @@ class StreamingPredictor:
         missing = self.t_obs - min(self._count, self.t_obs)
         if missing:  # start-up: too few frames yet; the missing ones are hidden
             visible[:missing] = False
+        stale = self._ever_seen & ~visible.any(axis=0)  # hidden for the whole window, seen before it
+        poses[0, stale], visible[0, stale] = self._last_seen[stale], True
         origin = torch.from_numpy(self._reference_origin(poses, visible))
         window = self.t_obs + self.t_pred
         x = torch.zeros(1, window, self.num_joints, 3, dtype=torch.float64)

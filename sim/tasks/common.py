@@ -1,0 +1,227 @@
+"""What every task shares: the perception chain (occlusion → predictor) and the open-loop forecast log.
+
+One control step of perception, in the world frame (z up, metres)::
+
+    true joints (J, 3) ──► OcclusionPipeline (seeded) ──► observed (J, 3), NaN where hidden + visible (J,)
+                       ──► StreamingPredictor (predicted joints, skeleton y-up frame)
+                       ──► Percept: reconstruction ``now`` (P, 3) and forecast ``future`` (H, P, 3)
+
+With a perception delay, the latest observation shows the human ``delay_s`` ago: ``now`` reconstructs that
+instant (``Percept.obs_time``) and ``future[k - 1]`` is the estimate ``k`` predictor frames after it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from sim.human import R_WORLD_FROM_SKEL, HumanLayout
+from sim.occlusion import (
+    Delay,
+    FrameDrops,
+    GaussianNoise,
+    JointDropout,
+    LimbBursts,
+    LineOfSight,
+    OcclusionPipeline,
+    limb_groups,
+)
+from unimask.online import StreamingPredictor, shipped_checkpoints
+from unimask.skeleton import Skeleton
+
+__all__ = [
+    "BASELINES",
+    "check_ranges",
+    "HORIZONS_MS",
+    "ForecastLog",
+    "Percept",
+    "PerceptionConfig",
+    "Perceiver",
+    "build_perception",
+    "make_predictor",
+]
+
+BASELINES = ("zero-velocity", "constant-velocity")
+HORIZONS_MS = (80, 160, 320, 400, 560, 1000)
+
+
+def check_ranges(config, ranges: dict[str, tuple[float, float, str]]) -> None:
+    """Raise ValueError naming the first field of ``config`` outside its range (lo, hi, unit); None = open."""
+    for name, (lo, hi, unit) in ranges.items():
+        value = getattr(config, name)
+        values = value if isinstance(value, tuple) else (value,)
+        for v in values:
+            if not (np.isfinite(v) and (lo is None or v >= lo) and (hi is None or v <= hi)):
+                bounds = f"{'-inf' if lo is None else lo} .. {'inf' if hi is None else hi}"
+                raise ValueError(f"{name} must be in {bounds} {unit}, got {value}")
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """What the perception system lets through.
+
+    Attributes:
+        line_of_sight: hide joints the fixed "perception" camera cannot see (one ``mj_multiRay`` per step).
+        burst_p: stationary probability that a limb is hidden (bursty per-limb occlusion) [-].
+        burst_s: mean length of a burst [s].
+        dropout_p: probability that a joint is hidden in a step, independently [-].
+        noise_m: Gaussian position noise σ [m].
+        delay_s: perception (or communication) delay [s].
+        frame_drop_p: probability that a whole frame is lost [-].
+    """
+
+    line_of_sight: bool = True
+    burst_p: float = 0.0
+    burst_s: float = 0.4
+    dropout_p: float = 0.0
+    noise_m: float = 0.0
+    delay_s: float = 0.0
+    frame_drop_p: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_ranges(self, {"burst_p": (0.0, 0.95, "[-]"), "burst_s": (1e-3, 60.0, "[s]"), "dropout_p": (0.0, 1.0, "[-]"),
+                            "noise_m": (0.0, 1.0, "[m]"), "delay_s": (0.0, 5.0, "[s]"),
+                            "frame_drop_p": (0.0, 1.0, "[-]")})
+
+
+def build_perception(config: PerceptionConfig, model, data, layout: HumanLayout, skeleton: Skeleton,
+                     dt: float, seed: int = 0) -> OcclusionPipeline:
+    """The occlusion pipeline of ``config``, stages in a fixed order (line of sight first: it casts rays)."""
+    stages = []
+    if config.line_of_sight:
+        stages.append(LineOfSight(model, data, layout, model.cam("perception").pos.copy()))
+    if config.burst_p > 0:
+        stages.append(LimbBursts(config.burst_p, config.burst_s, limb_groups(skeleton), dt))
+    if config.dropout_p > 0:
+        stages.append(JointDropout(config.dropout_p))
+    if config.frame_drop_p > 0:
+        stages.append(FrameDrops(config.frame_drop_p))
+    if config.noise_m > 0:
+        stages.append(GaussianNoise(config.noise_m))
+    if config.delay_s > 0:
+        stages.append(Delay(config.delay_s, dt))
+    return OcclusionPipeline(stages, seed=seed)
+
+
+def make_predictor(name: str, skeleton: Skeleton, t_obs: int = 10, t_pred: int = 25) -> StreamingPredictor:
+    """A streaming predictor by name: a baseline, a shipped checkpoint or a checkpoint file."""
+    if name in BASELINES:
+        return StreamingPredictor.baseline(name, skeleton.num_predicted, t_obs, t_pred)
+    try:
+        return StreamingPredictor.from_checkpoint(name, skeleton=skeleton)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"unknown predictor {name!r}; expected one of {', '.join(BASELINES)}, a shipped "
+                                f"checkpoint ({', '.join(shipped_checkpoints()) or 'none yet'}) or a file") from None
+
+
+class Percept(NamedTuple):
+    """What perception and prediction made of one control step (world frame, metres, seconds)."""
+
+    t: float  # control time
+    obs_time: float  # the instant the latest observation shows (t - delay)
+    truth: np.ndarray  # (J, 3) all joints, true, at t
+    observed: np.ndarray  # (J, 3) NaN where hidden
+    visible: np.ndarray  # (J,) bool
+    now: np.ndarray  # (P, 3) predicted joints at obs_time: as observed where visible, reconstructed elsewhere
+    future: np.ndarray  # (H, P, 3) forecast, frame k at obs_time + k / fps
+    occlusion_ms: float
+    predictor_ms: float
+
+
+class Perceiver:
+    """Occlusion pipeline + streaming predictor, with the y-up ↔ z-up rotation in between.
+
+    Args:
+        pipeline: the observation models.
+        predictor: the streaming predictor (skeleton y-up frame, as trained).
+        skeleton: the human's skeleton (its ``predicted`` joints are what the predictor sees).
+        delay_s: the pipeline's delay [s], so that ``Percept.obs_time`` is right.
+    """
+
+    def __init__(self, pipeline: OcclusionPipeline, predictor: StreamingPredictor, skeleton: Skeleton,
+                 delay_s: float = 0.0) -> None:
+        self.pipeline, self.predictor, self.skeleton = pipeline, predictor, skeleton
+        self.delay_s = delay_s
+        self.predicted = np.asarray(skeleton.predicted)
+
+    @property
+    def fps(self) -> float:
+        return self.predictor.fps
+
+    def reset(self, seed: int | np.random.Generator) -> None:
+        self.pipeline.reset(seed)
+        self.predictor.reset()
+
+    def __call__(self, t: float, truth: np.ndarray) -> Percept:
+        start = time.perf_counter()
+        obs = self.pipeline(t, truth)
+        mid = time.perf_counter()
+        p = self.predicted
+        self.predictor.observe(obs.positions[p] @ R_WORLD_FROM_SKEL, obs.visible[p], t)
+        now_skel, future_skel, _ = self.predictor.predict()
+        end = time.perf_counter()
+        # What the sensor saw stays as seen; the predictor fills in only what it did not see.
+        seen = obs.visible[p]
+        now = np.where(seen[:, None], obs.positions[p], now_skel @ R_WORLD_FROM_SKEL.T)
+        return Percept(t, t - self.delay_s, truth, obs.positions, obs.visible, now,
+                       future_skel @ R_WORLD_FROM_SKEL.T, (mid - start) * 1e3, (end - mid) * 1e3)
+
+
+class ForecastLog:
+    """Open-loop prediction error against the simulation's ground truth, gathered step by step.
+
+    Each step stores the truth of the predicted joints and the percept; :meth:`summary` scores, after the
+    episode, the reconstruction against the truth at ``obs_time`` and each forecast frame against the
+    truth at ``obs_time + k / fps`` (the nearest control step; frames past the episode's end are skipped).
+    """
+
+    def __init__(self, predicted: np.ndarray, control_hz: float, fps: float) -> None:
+        self.predicted, self.control_hz, self.fps = np.asarray(predicted), control_hz, fps
+        self._truth: list[np.ndarray] = []
+        self._entries: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def add(self, percept: Percept) -> None:
+        self._truth.append(percept.truth[self.predicted])
+        self._entries.append((percept.obs_time, percept.visible[self.predicted], percept.now, percept.future))
+
+    def _step_of(self, time_s: float) -> int:
+        return int(round(time_s * self.control_hz))
+
+    def per_step_reconstruction_mm(self) -> list[float]:
+        """Reconstruction error of each step [mm] (NaN while the delay's first frames are empty)."""
+        out = []
+        for obs_time, _, now, _ in self._entries:
+            i = self._step_of(obs_time)
+            out.append(float("nan") if i < 0 else 1e3 * float(np.linalg.norm(now - self._truth[i], axis=-1).mean()))
+        return out
+
+    def summary(self, horizons_ms: tuple[int, ...] = HORIZONS_MS) -> dict:
+        """{"reconstruction_mm", "reconstruction_hidden_mm", "forecast_mm": {horizon: MPJPE}} (means)."""
+        steps = len(self._truth)
+        all_err, hidden_err = [], []
+        forecast: dict[int, list[float]] = {h: [] for h in horizons_ms}
+        for obs_time, visible, now, future in self._entries:
+            i = self._step_of(obs_time)
+            if i < 0:
+                continue
+            err = np.linalg.norm(now - self._truth[i], axis=-1)
+            all_err.append(err.mean())
+            if (~visible).any():
+                hidden_err.extend(err[~visible])
+            for h in horizons_ms:
+                k = int(round(h * self.fps / 1000.0))
+                j = self._step_of(obs_time + k / self.fps)
+                if 1 <= k <= len(future) and j < steps:
+                    forecast[h].append(np.linalg.norm(future[k - 1] - self._truth[j], axis=-1).mean())
+        return {
+            "reconstruction_mm": _mean_mm(all_err),
+            "reconstruction_hidden_mm": _mean_mm(hidden_err),
+            "forecast_mm": {str(h): _mean_mm(v) for h, v in forecast.items()},
+        }
+
+
+def _mean_mm(values: list[float]) -> float | None:
+    return round(1e3 * float(np.mean(values)), 3) if len(values) else None

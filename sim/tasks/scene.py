@@ -1,0 +1,46 @@
+"""Scene assembly shared by the tasks: one robot, one replayed human, extras added before compiling."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from sim.assets import load_scene_spec
+from sim.human import HumanReplay, MotionClip, attach_human
+from unimask.skeleton import Skeleton
+
+__all__ = ["Scene", "build_scene"]
+
+
+class Scene(NamedTuple):
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    replay: HumanReplay
+
+
+def build_scene(robot: str, skeleton: Skeleton, clip: MotionClip, *, human_position: tuple[float, float] = (0.0, 0.0),
+                human_yaw_deg: float = 0.0, extend: Callable[[mujoco.MjSpec], None] | None = None) -> Scene:
+    """Compile the scene with ``robot`` ("arm7" or "avatar") and the human replaying ``clip``.
+
+    Args:
+        robot: which robot the scene holds.
+        skeleton: the clip's skeleton (the MJCF human is built from it).
+        clip: the motion, in the skeleton's y-up frame.
+        human_position: (x, y) of the clip's origin on the floor [m].
+        human_yaw_deg: the human's heading about +z [deg]; 0 faces +x (towards the arm).
+        extend: adds task bodies (objects, markers) to the spec before it is compiled.
+    """
+    spec = load_scene_spec(robot)
+    attach_human(spec, skeleton)
+    if extend is not None:
+        extend(spec)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    x, y = human_position
+    replay = HumanReplay(model, data, skeleton, clip, position_world=np.array([x, y, 0.0]),
+                         yaw=math.radians(human_yaw_deg))
+    return Scene(model, data, replay)

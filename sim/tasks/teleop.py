@@ -1,0 +1,272 @@
+"""Teleoperation under latency: an avatar mirrors the human across a communication delay.
+
+The avatar stands ``avatar_offset_m`` beside the human and receives the perceived pose ``latency_s`` late
+(plus any perception delay). Without compensation it is driven by the reconstruction of that late frame,
+so it trails the human by the latency; with ``compensate`` it is driven by the forecast ``latency_s``
+ahead of the late frame, which is the predictor's estimate of the human *now*. Both go through the same
+retargeting (:class:`sim.retarget.AvatarRetargeter`: scaling onto the avatar's bones, then mink IK).
+
+The avatar needs joints the predictor does not predict (the hips): :class:`TrunkCompletion` carries them
+with the trunk (chest and shoulders) from the last frame that showed them.
+
+Metrics: the avatar's keypoint sites against the true human at the same instant, scaled onto the avatar
+the same way (the reference the avatar would reach with no latency and perfect perception): mean and p95
+over time and sites, per limb; the residual lag, i.e. the time shift that best aligns the avatar with the
+true human.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from sim.human import R_WORLD_FROM_SKEL
+from sim.retarget import AvatarRetargeter
+from sim.tasks.common import (
+    ForecastLog,
+    Perceiver,
+    Percept,
+    PerceptionConfig,
+    build_perception,
+    check_ranges,
+    make_predictor,
+)
+from sim.tasks.scene import build_scene
+from unimask.skeleton import Skeleton, fk
+
+__all__ = ["LIMB_SITES", "TeleopConfig", "TeleopStep", "TeleopTask", "TrunkCompletion"]
+
+LIMB_SITES = {
+    "trunk": ("pelvis", "head"),
+    "left_arm": ("left_hand", "left_elbow"),
+    "right_arm": ("right_hand", "right_elbow"),
+    "left_leg": ("left_foot", "left_knee"),
+    "right_leg": ("right_foot", "right_knee"),
+}
+_TRUNK_FRAME = ("Spine1", "LeftArm", "RightArm")
+
+
+@dataclass(frozen=True)
+class TeleopConfig:
+    """Latency, compensation and the avatar's placement.
+
+    Attributes:
+        latency_s: communication latency between perception and avatar [s].
+        compensate: drive the avatar with the forecast ``latency_s`` ahead (else the late reconstruction).
+        avatar_offset_m: (x, y) of the avatar relative to the human [m].
+        duration_s: episode length [s] (at most the clip's).
+        max_lag_s: residual-lag search range, ± [s].
+    """
+
+    latency_s: float = 0.2
+    compensate: bool = True
+    avatar_offset_m: tuple[float, float] = (0.0, 1.2)
+    duration_s: float = 10.0
+    max_lag_s: float = 0.6
+
+    def __post_init__(self) -> None:
+        check_ranges(self, {"latency_s": (0.0, 1.0, "[s]"), "avatar_offset_m": (-10.0, 10.0, "[m]"),
+                            "duration_s": (0.1, 600.0, "[s]"), "max_lag_s": (0.0, 2.0, "[s]")})
+
+
+def _trunk_frame(points: np.ndarray) -> np.ndarray:
+    """(3, 3) orthonormal frame of the chest from (Spine1, LeftArm, RightArm) positions (3, 3)."""
+    chest, left, right = points
+    across = left - right
+    up = (left + right) / 2.0 - chest
+    x = across / max(np.linalg.norm(across), 1e-9)
+    z = up - (up @ x) * x
+    z /= max(np.linalg.norm(z), 1e-9)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+class TrunkCompletion:
+    """Joints the predictor does not predict, carried rigidly with the chest frame (Spine1 and shoulders).
+
+    Their offsets in the chest frame come from the last observation that showed them and the frame joints;
+    until one does, from the skeleton's rest pose.
+    """
+
+    def __init__(self, skeleton: Skeleton) -> None:
+        self.skeleton = skeleton
+        predicted = list(skeleton.predicted)
+        self.missing = np.array([j for j in range(skeleton.num_joints) if j not in predicted])
+        self._frame_all = np.array([skeleton.index(n) for n in _TRUNK_FRAME])
+        self._frame_predicted = np.array([predicted.index(j) for j in self._frame_all])
+        self._predicted = np.array(predicted)
+        rest = fk(skeleton, np.broadcast_to(np.eye(3), (skeleton.num_joints, 3, 3)).copy()) @ R_WORLD_FROM_SKEL.T
+        self._rest = self._offsets(rest)
+        self.reset()
+
+    def reset(self) -> None:
+        self.offsets = self._rest.copy()
+
+    def _offsets(self, joints: np.ndarray) -> np.ndarray:
+        frame = _trunk_frame(joints[self._frame_all])
+        return (joints[self.missing] - joints[self._frame_all[0]]) @ frame
+
+    def update(self, observed: np.ndarray, visible: np.ndarray) -> None:
+        """Learn the offsets from an observation (J, 3) when it shows the frame and all missing joints."""
+        if visible[self._frame_all].all() and visible[self.missing].all():
+            self.offsets = self._offsets(observed)
+
+    def complete(self, predicted_joints: np.ndarray) -> np.ndarray:
+        """(J, 3) all joints from the (P, 3) predicted ones."""
+        full = np.empty((self.skeleton.num_joints, 3))
+        full[self._predicted] = predicted_joints
+        frame_points = predicted_joints[self._frame_predicted]
+        full[self.missing] = frame_points[0] + self.offsets @ _trunk_frame(frame_points).T
+        return full
+
+
+class TeleopStep(NamedTuple):
+    """One control step of teleoperation (world frame, metres)."""
+
+    t: float
+    percept: Percept
+    avatar_sites: np.ndarray  # (S, 3) error sites after the physics steps
+    reference_sites: np.ndarray  # (S, 3) the true human now, scaled onto the avatar
+    error_m: float  # mean over the error sites
+    plan_ms: float  # completion + IK
+
+
+class TeleopTask:
+    """One teleoperation episode on the scene with the avatar.
+
+    Args:
+        clip: the human's motion (y-up skeleton frame).
+        skeleton: its skeleton (Human3.6M, 32 joints).
+        perception: occlusion models; its ``delay_s`` adds to the latency.
+        predictor: "zero-velocity", "constant-velocity", a shipped checkpoint name or a checkpoint file.
+        config: latency, compensation, placement.
+        control_hz: control rate [Hz].
+        human_position: (x, y) of the human [m].
+        seed: seeds the occlusion.
+    """
+
+    def __init__(self, clip, skeleton: Skeleton, perception: PerceptionConfig | None = None,
+                 predictor: str = "h36m-world", config: TeleopConfig | None = None, *, control_hz: float = 25.0,
+                 human_position: tuple[float, float] = (0.0, 0.0), seed: int = 0) -> None:
+        perception, config = perception or PerceptionConfig(), config or TeleopConfig()
+        self.config, self.clip, self.skeleton, self.control_hz = config, clip, skeleton, control_hz
+        self.dt = 1.0 / control_hz
+        self.model, self.data, self.replay = build_scene("avatar", skeleton, clip, human_position=human_position)
+        self.substeps = max(1, round(self.dt / self.model.opt.timestep))
+        offset = (*config.avatar_offset_m, 0.0)
+        self.avatar = AvatarRetargeter(self.model, self.data, skeleton=skeleton, offset_world=offset)
+        self._anchor = self.model.body("avatar_anchor").mocapid[0]
+        self.sites = self.avatar.mapping.error_sites
+        self._site_ids = [self.model.site(s).id for s in self.sites]
+        delay_steps = round((perception.delay_s + config.latency_s) * control_hz)
+        total = PerceptionConfig(**{**perception.__dict__, "delay_s": delay_steps / control_hz})
+        pipeline = build_perception(total, self.model, self.data, self.replay.layout, skeleton, self.dt, seed)
+        self.perceiver = Perceiver(pipeline, make_predictor(predictor, skeleton), skeleton, total.delay_s)
+        self.lead_frames = round(total.delay_s * self.perceiver.fps) if config.compensate else 0
+        self.completion = TrunkCompletion(skeleton)
+        self.steps_total = int(round(min(config.duration_s, self.replay.duration) * control_hz))
+        self.seed = seed
+        self.reset(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        self.seed = self.seed if seed is None else seed
+        self.replay.set_time(0.0)
+        mujoco.mj_forward(self.model, self.data)
+        self.avatar.reset()
+        self.perceiver.reset(self.seed)
+        self.completion.reset()
+        self.log = ForecastLog(self.skeleton.predicted, self.control_hz, self.perceiver.fps)
+        self.step_index = 0
+        self._avatar_track: list[np.ndarray] = []
+        self._reference_track: list[np.ndarray] = []
+
+    @property
+    def done(self) -> bool:
+        return self.step_index >= self.steps_total
+
+    def perceive(self) -> Percept:
+        t = self.step_index * self.dt
+        self.replay.set_time(t)
+        percept = self.perceiver(t, self.replay.joint_positions_world())
+        self.log.add(percept)
+        self.completion.update(percept.observed, percept.visible)
+        return percept
+
+    def drive_pose(self, percept: Percept) -> np.ndarray:
+        """(J, 3) the pose sent to the avatar: the forecast ``lead_frames`` ahead, or the reconstruction."""
+        k = min(self.lead_frames, len(percept.future))
+        return self.completion.complete(percept.future[k - 1] if k > 0 else percept.now)
+
+    def reference(self, truth: np.ndarray) -> np.ndarray:
+        """(S, 3) the true pose scaled onto the avatar at its offset (what perfect tracking would show)."""
+        targets = self.avatar.scaled_targets(self.avatar.keypoint_dict(truth))
+        return np.array([targets[s] for s in self.sites])
+
+    def act(self, ctrl: np.ndarray, pelvis_pos: np.ndarray, pelvis_quat: np.ndarray, qpos: np.ndarray | None) -> None:
+        """Apply joint targets and the pelvis pose, step one control period (``qpos`` snaps the first step)."""
+        self.data.ctrl[:] = ctrl
+        self.data.mocap_pos[self._anchor], self.data.mocap_quat[self._anchor] = pelvis_pos, pelvis_quat
+        if qpos is not None:
+            self.data.qpos[:] = qpos
+            mujoco.mj_forward(self.model, self.data)
+        for _ in range(self.substeps):
+            mujoco.mj_step(self.model, self.data)
+        self.step_index += 1
+
+    def step(self) -> TeleopStep:
+        """One control step with the built-in retargeting."""
+        percept = self.perceive()
+        start = time.perf_counter()
+        command = self.avatar.retarget(self.drive_pose(percept))
+        plan_ms = (time.perf_counter() - start) * 1e3
+        self.act(command.ctrl, command.pelvis_pos_world, command.pelvis_quat_world,
+                 command.qpos if self.step_index == 0 else None)
+        return self._record(percept, plan_ms)
+
+    def _record(self, percept: Percept, plan_ms: float) -> TeleopStep:
+        sites = self.data.site_xpos[self._site_ids].copy()
+        reference = self.reference(percept.truth)
+        self._avatar_track.append(sites)
+        self._reference_track.append(reference)
+        error = float(np.linalg.norm(sites - reference, axis=-1).mean())
+        return TeleopStep(percept.t, percept, sites, reference, error, plan_ms)
+
+    def residual_lag_s(self) -> float | None:
+        """The shift τ [s] (within ± ``max_lag_s``) minimising the error between avatar(t) and human(t − τ)."""
+        if len(self._avatar_track) < 2:
+            return None
+        avatar, reference = np.array(self._avatar_track), np.array(self._reference_track)
+        max_shift = min(int(round(self.config.max_lag_s * self.control_hz)), len(avatar) // 2)
+        errors = {}
+        for shift in range(-max_shift, max_shift + 1):
+            a = avatar[max(shift, 0): len(avatar) + min(shift, 0)]
+            r = reference[max(-shift, 0): len(reference) - max(shift, 0)]
+            errors[shift] = float(np.linalg.norm(a - r, axis=-1).mean())
+        return round(min(errors, key=errors.get) / self.control_hz, 6)
+
+    def metrics(self) -> dict:
+        """The episode's tracking metrics [m], residual lag [s] and the open-loop forecast error."""
+        if not self._avatar_track:
+            return {"steps": 0}
+        err = np.linalg.norm(np.array(self._avatar_track) - np.array(self._reference_track), axis=-1)  # (T, S)
+        per_limb = {}
+        for limb, sites in LIMB_SITES.items():
+            cols = [self.sites.index(s) for s in sites if s in self.sites]
+            per_limb[limb] = {"mean_m": round(float(err[:, cols].mean()), 6),
+                              "p95_m": round(float(np.percentile(err[:, cols], 95)), 6)}
+        return {
+            "tracking_error_mean_m": round(float(err.mean()), 6),
+            "tracking_error_p95_m": round(float(np.percentile(err, 95)), 6),
+            "tracking_error_per_limb": per_limb,
+            "residual_lag_s": self.residual_lag_s(),
+            "latency_s": round(self.lead_frames / self.perceiver.fps, 6) if self.config.compensate else
+            round(self.perceiver.delay_s, 6),
+            "compensated": self.config.compensate,
+            "steps": self.step_index,
+            "episode_s": round(self.step_index * self.dt, 6),
+            **self.log.summary(),
+        }
