@@ -1,4 +1,4 @@
-"""Command line: ``unimask-sim bench | human``.
+"""Command line: ``unimask-sim run | sweep | bench | human``.
 
 Bad arguments and bad input exit with status 2 and one line on stderr (as ``unimask``).
 """
@@ -6,6 +6,7 @@ Bad arguments and bad input exit with status 2 and one line on stderr (as ``unim
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -17,6 +18,22 @@ __all__ = ["main", "build_parser"]
 def build_parser() -> CliParser:
     parser = CliParser(prog="unimask-sim", description="MuJoCo testbed for motion predictors in closed loop.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=CliParser)
+    ru = sub.add_parser("run", help="run one scenario headless: metrics.json, steps.csv, plots (and a video)")
+    ru.add_argument("scenario", type=Path, help="scenario TOML file (see scenarios/ and docs/scenarios.md)")
+    ru.add_argument("--out", type=Path, help="output folder (default: runs/<scenario name>/seed_<N>)")
+    ru.add_argument("--seed", type=int, help="seed (default: the scenario's)")
+    ru.add_argument("--video", action="store_true", help="also write video.mp4 (MuJoCo offscreen, EGL or OSMesa)")
+    ru.add_argument("--data-root", type=Path, help="dataset folder for scenarios that replay recorded motion")
+    ru.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override a scenario key (TOML value syntax), e.g. --set perception.burst_p=0.3")
+    sw = sub.add_parser("sweep", help="run a scenario's [sweep] grid × seeds in parallel, resumable, aggregated")
+    sw.add_argument("scenario", type=Path)
+    sw.add_argument("--out", type=Path, help="output folder (default: runs/<scenario name>-sweep)")
+    sw.add_argument("--workers", type=int, default=1, help="parallel processes (or Ray workers)")
+    sw.add_argument("--backend", choices=("process", "ray"), default="process",
+                    help="run cells in local processes or as Ray tasks (pip install 'unimask-sim[ray]')")
+    sw.add_argument("--data-root", type=Path)
+    sw.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     be = sub.add_parser("bench", help="median cost per control step of each stage, and the real-time factor")
     be.add_argument("--predictor", default="h36m-world",
                     help="zero-velocity, constant-velocity, a shipped checkpoint name or a checkpoint file")
@@ -27,6 +44,57 @@ def build_parser() -> CliParser:
     hu.add_argument("--bvh", type=Path, help="take the skeleton from this BVH file instead")
     hu.add_argument("--out", type=Path, required=True, help="XML file to write")
     return parser
+
+
+def parse_sets(items: list[str]) -> dict:
+    """``--set section.key=value`` options → overrides (values in TOML syntax; bare words are strings)."""
+    try:
+        import tomllib
+    except ImportError:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
+
+    from unimask.cli import UsageError
+
+    overrides = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise UsageError(f"--set {item!r}: expected SECTION.KEY=VALUE")
+        try:
+            overrides[key.strip()] = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            overrides[key.strip()] = text
+    return overrides
+
+
+def _cmd_run(args) -> None:
+    from sim.runner import run_scenario, summary_table
+    from sim.scenario import load_scenario
+
+    scenario, _ = load_scenario(args.scenario, parse_sets(args.set))
+    seed = scenario.scenario.seed if args.seed is None else args.seed
+    out = args.out or Path("runs") / scenario.name / f"seed_{seed}"
+    metrics = run_scenario(scenario, seed, out, video=args.video, data_root=args.data_root)
+    print(summary_table(metrics))
+    print(f"wrote {out}/metrics.json, steps.csv, timing.json, plots" + (", video.mp4" if args.video else ""))
+
+
+def _cmd_sweep(args) -> None:
+    from sim.runner import run_sweep
+    from sim.scenario import load_scenario
+
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    scenario, data = load_scenario(args.scenario, parse_sets(args.set))
+    out = args.out or Path("runs") / f"{scenario.name}-sweep"
+    summary = run_sweep(data, str(args.scenario), out, workers=args.workers, backend=args.backend,
+                        data_root=args.data_root)
+    if summary:
+        keys = list(summary[0])
+        print("  ".join(keys))
+        for row in summary:
+            print("  ".join(str(row[k]) for k in keys))
+    print(f"wrote {out}/sweep.csv, summary.csv, sweep.png ({len(summary)} grid points)")
 
 
 def _cmd_bench(args) -> None:
@@ -56,10 +124,12 @@ def _cmd_human(args) -> None:
     print(f"wrote {args.out} ({skeleton.num_joints} joints)")
 
 
-COMMANDS = {"bench": _cmd_bench, "human": _cmd_human}
+COMMANDS = {"run": _cmd_run, "sweep": _cmd_sweep, "bench": _cmd_bench, "human": _cmd_human}
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Headless rendering (--video): MuJoCo picks its OpenGL platform when it is first imported.
+    os.environ.setdefault("MUJOCO_GL", "egl")
     return run_cli("unimask-sim", COMMANDS, build_parser(), argv)
 
 

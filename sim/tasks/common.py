@@ -198,6 +198,16 @@ class ForecastLog:
             out.append(float("nan") if i < 0 else 1e3 * float(np.linalg.norm(now - self._truth[i], axis=-1).mean()))
         return out
 
+    def per_step_forecast_mm(self, horizon_ms: int) -> list[float]:
+        """Forecast error of each step at one horizon [mm] (NaN where the truth is not known)."""
+        k = int(round(horizon_ms * self.fps / 1000.0))
+        out = []
+        for obs_time, _, _, future in self._entries:
+            j = self._step_of(obs_time + k / self.fps)
+            ok = obs_time >= 0 and 1 <= k <= len(future) and j < len(self._truth)
+            out.append(1e3 * float(np.linalg.norm(future[k - 1] - self._truth[j], axis=-1).mean()) if ok else float("nan"))
+        return out
+
     def summary(self, horizons_ms: tuple[int, ...] = HORIZONS_MS) -> dict:
         """{"reconstruction_mm", "reconstruction_hidden_mm", "forecast_mm": {horizon: MPJPE}} (means)."""
         steps = len(self._truth)

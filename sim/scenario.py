@@ -1,0 +1,214 @@
+"""Scenarios: strict TOML files that say which task runs on which motion, perception and predictor.
+
+Sections (every key is optional except ``scenario.name`` and ``scenario.task``; the reference with all
+keys, types, defaults and ranges is ``docs/scenarios.md``):
+
+- ``[scenario]``: ``name``, ``task`` ("handover" | "teleop"), ``description``, ``seed``, ``control_hz``.
+- ``[motion]``: ``source`` ("builtin" | "h36m"), ``name`` (built-in motion), ``params`` (its arguments),
+  ``randomize`` (reach_handover: seeded onset, speed and target), ``file`` (Human3.6M exp-map file relative
+  to ``--data-root``), ``start_s``, ``duration_s``, ``position`` (x, y) [m].
+- ``[perception]``: :class:`sim.tasks.common.PerceptionConfig`.
+- ``[predictor]``: ``name`` (a baseline, a shipped checkpoint or a checkpoint file).
+- ``[handover]``: :class:`sim.tasks.handover.HandoverConfig`; ``[teleop]``: :class:`sim.tasks.teleop.TeleopConfig`.
+- ``[sweep]``: ``seeds`` (how many, from ``scenario.seed`` on) and ``grid``, a table of dotted keys to
+  lists of values, e.g. ``"perception.burst_p" = [0.0, 0.3]``.
+
+Errors (unknown keys, wrong types, values out of range, unknown predictors or motions) are
+:class:`unimask.config.ConfigError` naming the file, the key and what is allowed.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from sim.tasks.common import BASELINES, PerceptionConfig
+from sim.tasks.handover import HandoverConfig
+from sim.tasks.teleop import TeleopConfig
+from unimask.config import ConfigError, load_dataclass, load_toml
+from unimask.data.synthetic import BUILTIN_MOTIONS, Clip, make_clip
+from unimask.online import shipped_checkpoints
+
+__all__ = ["Scenario", "load_scenario", "parse_scenario", "make_motion", "build_task", "sweep_cells"]
+
+
+@dataclass(frozen=True)
+class ScenarioInfo:
+    name: str
+    task: Literal["handover", "teleop"]
+    description: str = ""
+    seed: int = 0
+    control_hz: float = 25.0
+
+    def __post_init__(self) -> None:
+        if not self.name or any(c in self.name for c in "/\\"):
+            raise ValueError(f"name must be a non-empty string without slashes, got {self.name!r}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        if not 1.0 <= self.control_hz <= 500.0:
+            raise ValueError(f"control_hz must be in 1 .. 500 [Hz], got {self.control_hz}")
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    source: Literal["builtin", "h36m"] = "builtin"
+    name: str = "reach_handover"
+    params: dict[str, Any] = field(default_factory=dict)
+    randomize: bool = True
+    file: str = ""
+    start_s: float = 0.0
+    duration_s: float = 13.5
+    position: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if self.source == "builtin" and self.name not in BUILTIN_MOTIONS:
+            raise ValueError(f"name {self.name!r} is not a built-in motion; expected one of {', '.join(BUILTIN_MOTIONS)}")
+        if self.source == "h36m" and not self.file:
+            raise ValueError("source 'h36m' needs file = '<subject>/<action>_<take>.txt' (relative to --data-root)")
+        if self.start_s < 0 or not 0.5 <= self.duration_s <= 600:
+            raise ValueError(f"start_s must be >= 0 and duration_s in 0.5 .. 600 [s], got {self.start_s}, "
+                             f"{self.duration_s}")
+
+
+@dataclass(frozen=True)
+class PredictorConfig:
+    name: str = "h36m-world"
+
+    def __post_init__(self) -> None:
+        if self.name in BASELINES or self.name in shipped_checkpoints() or Path(self.name).is_file():
+            return
+        raise ValueError(f"unknown predictor {self.name!r}; expected one of {', '.join(BASELINES)}, a shipped "
+                         f"checkpoint ({', '.join(shipped_checkpoints())}) or a checkpoint file")
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    seeds: int = 1
+    grid: dict[str, list] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.seeds <= 10000:
+            raise ValueError(f"seeds must be in 1 .. 10000, got {self.seeds}")
+        for key, values in self.grid.items():
+            if not values:
+                raise ValueError(f"grid key {key!r} needs at least one value")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    scenario: ScenarioInfo
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    predictor: PredictorConfig = field(default_factory=PredictorConfig)
+    handover: HandoverConfig = field(default_factory=HandoverConfig)
+    teleop: TeleopConfig = field(default_factory=TeleopConfig)
+    sweep: SweepConfig = field(default_factory=SweepConfig)
+
+    @property
+    def name(self) -> str:
+        return self.scenario.name
+
+
+_OVERRIDABLE = ("motion", "perception", "predictor", "handover", "teleop", "scenario")
+
+
+def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = None) -> tuple[Scenario, dict]:
+    """Validate a scenario table (after applying dotted-key ``overrides``); returns (scenario, resolved table)."""
+    data = copy.deepcopy(data)
+    for key, value in (overrides or {}).items():
+        section, _, name = key.partition(".")
+        if section not in _OVERRIDABLE or not name or "." in name:
+            raise ConfigError(f"{source}: override {key!r} must be '<section>.<key>' with section one of "
+                              f"{', '.join(_OVERRIDABLE)}")
+        table = data.setdefault(section, {})
+        if not isinstance(table, dict):
+            raise ConfigError(f"{source}: [{section}] must be a table")
+        table[name] = value
+    scenario = load_dataclass(Scenario, data, source)
+    for key in scenario.sweep.grid:  # each grid key must name a real field; values are checked per cell
+        section, _, name = key.partition(".")
+        allowed = {f.name for f in dataclasses.fields(type(getattr(scenario, section, None)))} \
+            if section in _OVERRIDABLE else set()
+        if name not in allowed:
+            raise ConfigError(f"{source}: [sweep.grid] key {key!r} is not a scenario key; use '<section>.<key>' "
+                              f"with section one of {', '.join(_OVERRIDABLE)}")
+    return scenario, data
+
+
+def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> tuple[Scenario, dict]:
+    """Read and validate a scenario file; returns (scenario, resolved table)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such scenario file")
+    return parse_scenario(load_toml(path), str(path), overrides)
+
+
+def sweep_cells(scenario: Scenario) -> list[tuple[dict[str, Any], int]]:
+    """Every (overrides, seed) of the sweep: the grid's cartesian product times ``sweep.seeds`` seeds."""
+    import itertools
+
+    keys = list(scenario.sweep.grid)
+    seeds = range(scenario.scenario.seed, scenario.scenario.seed + scenario.sweep.seeds)
+    combos = itertools.product(*(scenario.sweep.grid[k] for k in keys)) if keys else [()]
+    return [(dict(zip(keys, combo)), seed) for combo in combos for seed in seeds]
+
+
+# --- motion and task ---------------------------------------------------------------------------------
+
+
+def make_motion(scenario: Scenario, seed: int, data_root: str | Path | None = None) -> Clip:
+    """The scenario's clip for ``seed`` (built-in, optionally randomised, or a Human3.6M file)."""
+    motion = scenario.motion
+    if motion.source == "builtin":
+        params = dict(motion.params)
+        params.setdefault("seed", seed)
+        params.setdefault("duration", motion.duration_s)
+        if motion.name == "reach_handover":
+            if scenario.scenario.task == "handover":
+                params.setdefault("hand", scenario.handover.hand)
+            if motion.randomize:  # onset and speed drawn from the seed; the target is drawn by the generator
+                rng = np.random.default_rng([seed, 7])
+                params.setdefault("reach_start", float(rng.uniform(0.5, 2.0)))
+                params.setdefault("speed", float(rng.uniform(0.8, 1.25)))
+        try:
+            return make_clip(motion.name, **params)
+        except (ValueError, TypeError) as err:
+            raise ConfigError(f"[motion] {motion.name} with params {params}: {err}") from err
+    return _h36m_motion(motion, data_root)
+
+
+def _h36m_motion(motion: MotionConfig, data_root: str | Path | None) -> Clip:
+    from sim.human import load_h36m_clip
+
+    if data_root is None:
+        raise ConfigError(f"[motion] source 'h36m' (file {motion.file!r}) needs --data-root, e.g. "
+                          "--data-root ~/datasets/mocap/h3.6m/dataset")
+    path = Path(data_root).expanduser() / motion.file
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such Human3.6M file ([motion] file = {motion.file!r} under --data-root)")
+    clip = load_h36m_clip(path)
+    first = int(round(motion.start_s * clip.fps))
+    last = min(clip.num_frames, first + int(round(motion.duration_s * clip.fps)))
+    if last - first < 2:
+        raise ConfigError(f"[motion] start_s = {motion.start_s} is past the end of {path} ({clip.duration:.1f} s)")
+    root = clip.root_pos[first:last].copy()
+    root[:, [0, 2]] -= root[0, [0, 2]]  # start on the scenario's position, keep the height
+    return dataclasses.replace(clip, local_rot=clip.local_rot[first:last], root_pos=root)
+
+
+def build_task(scenario: Scenario, seed: int, data_root: str | Path | None = None):
+    """The scenario's task object (HandoverTask or TeleopTask) for ``seed``."""
+    from sim.tasks.handover import HandoverTask
+    from sim.tasks.teleop import TeleopTask
+
+    clip = make_motion(scenario, seed, data_root)
+    kwargs = {"control_hz": scenario.scenario.control_hz, "human_position": scenario.motion.position, "seed": seed}
+    if scenario.scenario.task == "handover":
+        return HandoverTask(clip, clip.skeleton, scenario.perception, scenario.predictor.name, scenario.handover,
+                            **kwargs)
+    return TeleopTask(clip, clip.skeleton, scenario.perception, scenario.predictor.name, scenario.teleop, **kwargs)
