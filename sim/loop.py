@@ -26,14 +26,13 @@ from sim.assets import load_scene_spec
 from sim.human import R_WORLD_FROM_SKEL, HumanReplay, attach_human, human_contacts
 from sim.occlusion import Delay, GaussianNoise, LimbBursts, LineOfSight, OcclusionPipeline, limb_groups
 from sim.retarget import ArmRetargeter
+from sim.tasks.common import make_predictor
 from unimask.data.synthetic import make_clip
-from unimask.online import StreamingPredictor, shipped_checkpoints
 from unimask.skeleton import h36m_skeleton
 
 __all__ = ["LoopConfig", "ClosedLoop", "StepRecord", "STAGES", "make_predictor"]
 
 STAGES = ("replay", "occlusion", "predictor", "retarget", "physics")
-BASELINES = ("zero-velocity", "constant-velocity")
 
 
 @dataclass(frozen=True)
@@ -83,17 +82,6 @@ class StepRecord(NamedTuple):
     ee: np.ndarray  # (3,) end-effector position after the physics steps
     contacts: list
     stage_ms: dict
-
-
-def make_predictor(name: str, skeleton, t_obs: int = 10, t_pred: int = 25) -> StreamingPredictor:
-    """A streaming predictor by name: a baseline, a shipped checkpoint or a checkpoint file."""
-    if name in BASELINES:
-        return StreamingPredictor.baseline(name, skeleton.num_predicted, t_obs, t_pred)
-    try:
-        return StreamingPredictor.from_checkpoint(name, skeleton=skeleton)
-    except FileNotFoundError:
-        raise FileNotFoundError(f"unknown predictor {name!r}; expected one of {', '.join(BASELINES)}, a shipped "
-                                f"checkpoint ({', '.join(shipped_checkpoints()) or 'none yet'}) or a file") from None
 
 
 class ClosedLoop:

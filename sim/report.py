@@ -60,10 +60,11 @@ def write_json(path: str | Path, data: dict) -> None:
 
 
 def write_csv(path: str | Path, rows: Sequence[dict]) -> None:
-    """Rows of dicts with the same keys (the first row's order) as CSV."""
+    """Rows of dicts as CSV; the columns are every key in first-seen order, empty where a row lacks one."""
     buffer = io.StringIO()
     if rows:
-        writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+        columns = list(dict.fromkeys(k for row in rows for k in row))
+        writer = csv.DictWriter(buffer, fieldnames=columns, restval="", lineterminator="\n")
         writer.writeheader()
         for row in rows:
             writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+
+# Headless rendering for the video tests; MuJoCo picks its OpenGL platform when first imported.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest
 
@@ -25,3 +29,15 @@ def h36m_root() -> Path:
 @pytest.fixture
 def cmu_root() -> Path:
     return shared_path("cmu_mocap")
+
+
+@pytest.fixture
+def offscreen_gl() -> None:
+    """Skip when this machine cannot render offscreen (no EGL or OSMesa)."""
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
+    try:
+        mujoco.Renderer(model, 16, 16).close()
+    except Exception as err:  # noqa: BLE001 - any GL failure means: no offscreen rendering here
+        pytest.skip(f"no offscreen OpenGL (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {err}")

@@ -1,0 +1,90 @@
+"""Handover rules: the built-in policy hands over on clean perception; contact, drop and timeout are caught."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from sim.tasks.common import PerceptionConfig
+from sim.tasks.handover import HandoverConfig, HandoverTask
+from unimask.data.synthetic import reach_handover
+
+CLEAN = PerceptionConfig(line_of_sight=False)
+
+
+def _task(config=None, perception=CLEAN, predictor="zero-velocity", seed=0, position=(0.0, 0.0)):
+    clip = reach_handover(duration=13.5, seed=seed)
+    return HandoverTask(clip, clip.skeleton, perception, predictor, config, seed=seed, human_position=position)
+
+
+def _run(task):
+    records = []
+    while not task.done:
+        records.append(task.step())
+    return records
+
+
+def test_clean_handover_succeeds_after_release_and_hold():
+    task = _task()
+    records = _run(task)
+    m = task.metrics()
+    assert m["outcome"] == "success" and m["success"]
+    assert m["release_time_s"] < m["time_to_handover_s"] <= m["release_time_s"] + 0.1 + 0.04 + 1e-9
+    assert records[-1].fingers_on_object == 2 and not records[-1].human_holds
+    phases = [r.phase for r in records]
+    assert phases[0] == "wait" and "approach" in phases and phases[-1] == "close"
+    # The object stayed with the hand until the release: its true position tracked the hand end.
+    held = [r for r in records if r.human_holds]
+    assert max(np.linalg.norm(r.object_true - task.data.xpos[task._object_body]) for r in held[-1:]) < 0.05
+    assert m["robot_human_contact_steps"] == 0 and m["min_gripper_hand_distance_m"] > 0.03
+
+
+def test_timeout_when_the_robot_never_gets_there():
+    task = _task(HandoverConfig(timeout_s=0.8))
+    _run(task)
+    assert task.outcome == "timeout" and task.metrics()["time_to_handover_s"] is None
+    assert task.step_index == 20
+
+
+def test_robot_touching_the_human_is_a_contact_failure():
+    task = _task(position=(0.45, 0.0))  # the human one step closer to the table
+    task.perceive()
+    chest = task.data.xpos[task.replay.layout.body_ids[task.skeleton.index("Spine1")]].copy()
+    command = task.arm.solve(chest, iterations=60)  # drive the gripper into the chest
+    for _ in range(25):
+        task.act(command.ctrl)
+        if task.done:
+            break
+    assert task.outcome == "contact"
+    assert task.first_contact[0].startswith("human/")
+
+
+def test_opening_the_gripper_after_release_is_a_drop():
+    task = _task()
+    while task.human_holds and not task.done:
+        task.step()
+    assert task.outcome is None  # released, not yet held long enough
+    ctrl = task.data.ctrl.copy()
+    for name, q in zip(task.arm.gripper_joints, task.arm.gripper_targets("open")):
+        ctrl[task.model.actuator(name.replace("_joint", "")).id] = q
+    while not task.done:
+        task.act(ctrl)
+    assert task.outcome == "drop"
+
+
+def test_same_seed_same_episode_and_bad_config_errors():
+    a, b = _task(perception=PerceptionConfig(burst_p=0.3), seed=4), _task(perception=PerceptionConfig(burst_p=0.3), seed=4)
+    ra, rb = _run(a), _run(b)
+    assert len(ra) == len(rb) and all(np.array_equal(x.ee, y.ee) for x, y in zip(ra, rb))
+    with pytest.raises(ValueError, match="grasp_distance_m must be in"):
+        HandoverConfig(grasp_distance_m=0.0)
+    with pytest.raises(ValueError, match="hand must be"):
+        HandoverConfig(hand="middle")
+
+
+def test_weld_follows_the_holder_mocap():
+    task = _task()
+    task.data.mocap_pos[task._holder] += [0.05, 0.0, 0.0]
+    target = task.data.mocap_pos[task._holder].copy()
+    for _ in range(50):
+        mujoco.mj_step(task.model, task.data)
+    assert np.linalg.norm(task.data.xpos[task._object_body] - target) < 0.005

@@ -1,0 +1,106 @@
+"""Scenarios: strict validation with clear errors, byte-identical metrics per seed, outputs, resumable sweeps."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from sim.cli import main
+from sim.runner import cell_name, run_sweep
+from sim.scenario import load_scenario, parse_scenario
+from unimask.config import ConfigError
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+BASE = {"scenario": {"name": "t", "task": "handover"}, "perception": {"line_of_sight": False}}
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.name)
+def test_shipped_scenarios_validate(path):
+    scenario, _ = load_scenario(path)
+    assert scenario.name == path.stem
+
+
+@pytest.mark.parametrize("data, message", [
+    ({**BASE, "perception": {"burst": 0.3}}, "unknown key 'perception.burst'.*allowed keys: line_of_sight"),
+    ({**BASE, "perception": {"burst_p": "high"}}, "'perception.burst_p' must be float"),
+    ({**BASE, "perception": {"burst_p": 1.5}}, "burst_p must be in 0.0 .. 0.95"),
+    ({"scenario": {"name": "t", "task": "juggle"}}, "'scenario.task' must be one of 'handover', 'teleop'"),
+    ({**BASE, "predictor": {"name": "oracle"}}, "unknown predictor 'oracle'"),
+    ({**BASE, "motion": {"name": "dance"}}, "not a built-in motion"),
+    ({**BASE, "sweep": {"grid": {"perception.nope": [1]}}}, "is not a scenario key"),
+    ({"scenario": {"task": "handover"}}, "missing required key 'scenario.name'"),
+])
+def test_bad_scenarios_name_file_key_and_allowed_values(data, message):
+    with pytest.raises(ConfigError, match=message) as info:
+        parse_scenario(data, "bad.toml")
+    assert str(info.value).startswith("bad.toml")
+
+
+def test_cli_errors_exit_2_without_traceback(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[scenario]\nname = "x"\ntask = "handover"\n[handover]\ntimeout = 3\n')
+    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml" in err and "handover.timeout" in err and "Traceback" not in err
+    assert main(["run", str(tmp_path / "missing.toml")]) == 2
+    assert "no such scenario file" in capsys.readouterr().err
+    assert main(["run", str(SCENARIOS / "teleop_h36m.toml"), "--out", str(tmp_path / "h")]) == 2
+    assert "--data-root" in capsys.readouterr().err
+
+
+def test_run_writes_outputs_and_same_seed_gives_identical_metrics(tmp_path):
+    args = ["run", str(SCENARIOS / "handover.toml"), "--seed", "3", "--set", "handover.timeout_s=4.0"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert main([*args, "--out", str(tmp_path / "b")]) == 0
+    a, b = (tmp_path / d / "metrics.json" for d in "ab")
+    assert a.read_bytes() == b.read_bytes()
+    metrics = json.loads(a.read_text())
+    assert metrics["seed"] == 3 and metrics["scenario"] == "handover" and "mujoco" in metrics["versions"]
+    assert metrics["outcome"] in ("success", "contact", "drop", "timeout")
+    header, *rows = (tmp_path / "a" / "steps.csv").read_text().splitlines()
+    assert len(rows) == metrics["steps"] and "mask" in header and "RightHand_x" in header and "ee_x" in header
+    for name in ("error_over_time.png", "error_vs_horizon.png", "timing.json"):
+        assert (tmp_path / "a" / name).stat().st_size > 0
+
+
+def test_teleop_run_and_video(tmp_path, offscreen_gl):
+    out = tmp_path / "t"
+    args = ["run", str(SCENARIOS / "teleop_latency.toml"), "--out", str(out), "--set", "teleop.duration_s=1.0",
+            "--video"]
+    assert main(args) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["steps"] == 25 and metrics["tracking_error_mean_m"] > 0
+    assert (out / "video.mp4").stat().st_size > 1000
+
+
+def test_sweep_runs_cells_resumes_and_aggregates(tmp_path):
+    scenario = {"scenario": {"name": "s", "task": "teleop"}, "perception": {"line_of_sight": False},
+                "predictor": {"name": "zero-velocity"}, "teleop": {"duration_s": 0.6},
+                "motion": {"name": "walk", "duration_s": 2.0},
+                "sweep": {"seeds": 2, "grid": {"perception.burst_p": [0.0, 0.3]}}}
+    ran = []
+    summary = run_sweep(scenario, "s.toml", tmp_path, workers=1, on_cell=ran.append)
+    assert len(ran) == 4 and len(summary) == 2 and {r["seeds"] for r in summary} == {2}
+    assert (tmp_path / "sweep.csv").read_text().count("\n") == 5 and (tmp_path / "sweep.png").is_file()
+    (tmp_path / "cells" / cell_name({"perception.burst_p": 0.3}, 1) / "metrics.json").unlink()  # as after a kill
+    ran.clear()
+    run_sweep(scenario, "s.toml", tmp_path, workers=1, on_cell=ran.append)
+    assert ran == [str(tmp_path / "cells" / cell_name({"perception.burst_p": 0.3}, 1))]
+
+
+def test_sweep_in_parallel_processes_matches_serial(tmp_path):
+    scenario = {"scenario": {"name": "p", "task": "teleop"}, "perception": {"line_of_sight": False},
+                "predictor": {"name": "constant-velocity"}, "teleop": {"duration_s": 0.4},
+                "motion": {"name": "walk", "duration_s": 2.0}, "sweep": {"seeds": 2}}
+    serial = run_sweep(scenario, "p.toml", tmp_path / "a", workers=1)
+    parallel = run_sweep(scenario, "p.toml", tmp_path / "b", workers=2)
+    assert serial == parallel
+
+
+def test_ray_backend(tmp_path):
+    pytest.importorskip("ray", reason="Ray is optional: pip install 'unimask-sim[ray]'")
+    scenario = {"scenario": {"name": "r", "task": "teleop"}, "perception": {"line_of_sight": False},
+                "predictor": {"name": "zero-velocity"}, "teleop": {"duration_s": 0.4},
+                "motion": {"name": "walk", "duration_s": 2.0}, "sweep": {"seeds": 2}}
+    assert run_sweep(scenario, "r.toml", tmp_path, workers=2, backend="ray") == \
+        run_sweep(scenario, "r.toml", tmp_path / "serial", workers=1)
