@@ -136,9 +136,10 @@ class StreamingPredictor:
 
     Copes with fewer frames than the window at start-up (the first frame is repeated backwards, hidden) and
     with wholly hidden frames (filled from the neighbours the buffer holds). A joint hidden for longer than
-    the window keeps its last reading: it is entered as seen at the window's oldest frame, so the predictor
-    still knows roughly where the limb was (without it, a long occlusion burst left the limb with no
-    information at all, and the filled window put it at the reference joint). Positions are in the world
+    the window keeps its last reading, carried with the body: its offset from the reference joint when last
+    seen is entered as seen at the window's latest reading of the reference joint (when the reference is
+    not in the window either, the absolute reading at the oldest frame). Without it, a long occlusion
+    burst left the limb with no information at all, and the filled window put it at the reference joint. Positions are in the world
     frame; for the network they are taken relative to the reference joint's position in the latest frame
     (filled if it is occluded), as in training.
     """
@@ -154,6 +155,8 @@ class StreamingPredictor:
         self._last_t = -np.inf
         self._last_seen = np.zeros((num_joints, 3))
         self._ever_seen = np.zeros(num_joints, bool)
+        self._last_offset = np.zeros((num_joints, 3))  # from the reference joint, when both were seen
+        self._offset_known = np.zeros(num_joints, bool)
         self.latencies_ms: list[float] = []
 
     @classmethod
@@ -178,6 +181,7 @@ class StreamingPredictor:
         self._count, self._last_t = 0, -np.inf
         self._visible[:] = False
         self._ever_seen[:] = False
+        self._offset_known[:] = False
 
     def observe(self, positions: np.ndarray, mask: np.ndarray, t: float) -> None:
         """Add one frame: positions (J, 3) [m] (hidden entries may hold anything, even NaN), mask (J,)
@@ -196,6 +200,9 @@ class StreamingPredictor:
         self._visible[-1] = mask
         self._last_seen[mask] = positions[mask]
         self._ever_seen |= mask
+        if mask[self.reference_joint]:
+            self._last_offset[mask] = positions[mask] - positions[self.reference_joint]
+            self._offset_known |= mask
         self._count += 1
         self._last_t = t
 
@@ -208,8 +215,7 @@ class StreamingPredictor:
         missing = self.t_obs - min(self._count, self.t_obs)
         if missing:  # start-up: too few frames yet; the missing ones are hidden
             visible[:missing] = False
-        stale = self._ever_seen & ~visible.any(axis=0)  # hidden for the whole window, seen before it
-        poses[0, stale], visible[0, stale] = self._last_seen[stale], True
+        self._carry_stale(poses, visible)
         origin = torch.from_numpy(self._reference_origin(poses, visible))
         window = self.t_obs + self.t_pred
         x = torch.zeros(1, window, self.num_joints, 3, dtype=torch.float64)
@@ -221,6 +227,20 @@ class StreamingPredictor:
         latency = (time.perf_counter() - start) * 1000.0
         self.latencies_ms.append(latency)
         return Prediction(out[self.t_obs - 1], out[self.t_obs :], latency)
+
+    def _carry_stale(self, poses: np.ndarray, visible: np.ndarray) -> None:
+        """Enter joints hidden for the whole window at their last reading (see the class docstring)."""
+        stale = self._ever_seen & ~visible.any(axis=0)
+        if not stale.any():
+            return
+        ref_seen = np.flatnonzero(visible[:, self.reference_joint])
+        carried = stale & self._offset_known if len(ref_seen) else np.zeros_like(stale)
+        if carried.any():
+            f = ref_seen[-1]
+            poses[f, carried] = poses[f, self.reference_joint] + self._last_offset[carried]
+            visible[f, carried] = True
+        absolute = stale & ~carried
+        poses[0, absolute], visible[0, absolute] = self._last_seen[absolute], True
 
     def _reference_origin(self, poses: np.ndarray, visible: np.ndarray) -> np.ndarray:
         """Latest visible reading of the reference joint (what filling would give at the last frame);
