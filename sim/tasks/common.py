@@ -29,6 +29,7 @@ from sim.occlusion import (
     OcclusionPipeline,
     limb_groups,
 )
+from unimask.baselines import BASELINES as _ALL_BASELINES
 from unimask.online import StreamingPredictor, shipped_checkpoints
 from unimask.skeleton import Skeleton
 
@@ -44,7 +45,8 @@ __all__ = [
     "make_predictor",
 ]
 
-BASELINES = ("zero-velocity", "constant-velocity")
+# Baselines that run online: those that need no future frames (interpolation does).
+BASELINES = tuple(name for name, cls in _ALL_BASELINES.items() if not cls.uses_future)
 HORIZONS_MS = (80, 160, 320, 400, 560, 1000)
 
 

@@ -34,6 +34,7 @@ from typing import Literal, NamedTuple
 import mujoco
 import numpy as np
 
+from sim.human import human_contacts
 from sim.retarget import ArmRetargeter
 from sim.tasks.common import (
     ForecastLog,
@@ -217,6 +218,7 @@ class HandoverTask:
         self._hold_target: np.ndarray | None = None
         self._grasp_target: np.ndarray | None = None
         self.contact_steps, self.first_contact = 0, None
+        self._human_contact_count = 0
         self.min_hand_distance = np.inf
 
     @property
@@ -366,7 +368,6 @@ class HandoverTask:
         if self.outcome is None:
             self.outcome = outcome
 
-    _human_contact_count = 0
 
     # -- results --
 
@@ -393,8 +394,6 @@ class HandoverTask:
 
 def _robot_human_contacts(model: mujoco.MjModel, data: mujoco.MjData) -> list[tuple[str, str]]:
     """(human geom, robot geom) pairs in contact; the object and the scene do not count."""
-    from sim.human import human_contacts
-
     return [(h, o) for h, o in human_contacts(model, data) if o != "handover_object"]
 
 
