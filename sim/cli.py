@@ -48,22 +48,15 @@ def build_parser() -> CliParser:
 
 def parse_sets(items: list[str]) -> dict:
     """``--set section.key=value`` options → overrides (values in TOML syntax; bare words are strings)."""
-    try:
-        import tomllib
-    except ImportError:  # pragma: no cover - Python 3.10
-        import tomli as tomllib
-
     from unimask.cli import UsageError
+    from unimask.config import parse_toml_value
 
     overrides = {}
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key:
             raise UsageError(f"--set {item!r}: expected SECTION.KEY=VALUE")
-        try:
-            overrides[key.strip()] = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            overrides[key.strip()] = text
+        overrides[key.strip()] = parse_toml_value(text)
     return overrides
 
 

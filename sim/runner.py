@@ -66,8 +66,7 @@ def run_scenario(scenario: Scenario, seed: int, out_dir: str | Path, *, video: b
 
 
 def _ahead(task, percept) -> np.ndarray:
-    frames = getattr(task, "lookahead_frames", None) or getattr(task, "lead_frames", 0)
-    return percept.future[min(max(frames, 1), len(percept.future)) - 1]
+    return percept.future[min(max(task.ghost_frames, 1), len(percept.future)) - 1]
 
 
 def _timing(plan_ms: list[float], predictor_ms: list[float], control_hz: float) -> dict:

@@ -27,7 +27,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from sim.tasks.common import BASELINES, PerceptionConfig
+from sim.tasks.common import PREDICTOR_NAMES, PerceptionConfig
 from sim.tasks.handover import HandoverConfig
 from sim.tasks.teleop import TeleopConfig
 from unimask.config import ConfigError, load_dataclass, load_toml
@@ -80,9 +80,9 @@ class PredictorConfig:
     name: str = "h36m-world"
 
     def __post_init__(self) -> None:
-        if self.name in BASELINES or self.name in shipped_checkpoints() or Path(self.name).is_file():
+        if self.name in PREDICTOR_NAMES or self.name in shipped_checkpoints() or Path(self.name).is_file():
             return
-        raise ValueError(f"unknown predictor {self.name!r}; expected one of {', '.join(BASELINES)}, a shipped "
+        raise ValueError(f"unknown predictor {self.name!r}; expected one of {', '.join(PREDICTOR_NAMES)}, a shipped "
                          f"checkpoint ({', '.join(shipped_checkpoints())}) or a checkpoint file")
 
 

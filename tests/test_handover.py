@@ -88,3 +88,53 @@ def test_weld_follows_the_holder_mocap():
     for _ in range(50):
         mujoco.mj_step(task.model, task.data)
     assert np.linalg.norm(task.data.xpos[task._object_body] - target) < 0.005
+
+
+def test_gripper_setpoint_respects_the_speed_limit():
+    config = HandoverConfig(max_speed_mps=0.3)
+    task = _task(config)
+    records = _run(task)
+    steps = np.linalg.norm(np.diff([task._ready_pos] + [r.target for r in records], axis=0), axis=1)
+    assert steps.max() <= 0.3 * task.dt + 1e-9
+    assert steps.max() > 0.9 * 0.3 * task.dt  # it did move at the limit somewhere
+    with pytest.raises(ValueError, match="max_speed_mps must be in"):
+        HandoverConfig(max_speed_mps=0.0)
+
+
+def _percept_with_future(task, hand_shifts):
+    """A percept of the clip's first pose whose forecast moves the hand (wrist and end) by ``hand_shifts`` (H, 3)."""
+    percept = task.perceive()
+    future = np.repeat(percept.now[None], len(hand_shifts), axis=0)
+    hand = list(task._predicted_joints.values())
+    future[:, hand] += np.asarray(hand_shifts)[:, None, :]
+    return percept._replace(future=future)
+
+
+def test_meeting_point_is_where_the_forecast_hand_comes_to_rest():
+    task = _task(HandoverConfig(offer_distance_m=0.25, rest_speed_mps=0.1, lookahead_s=1.0), predictor="oracle")
+    towards_robot = np.array([1.0, 0.0, 0.0])  # the human at the origin faces +x, the arm
+    # Forecast: moving towards the robot at 1 m/s for 10 frames (0.4 m), then at rest.
+    shifts = np.array([towards_robot * min(k, 10) * 0.04 for k in range(1, 26)])
+    percept = _percept_with_future(task, shifts)
+    assert not task.offered(percept.now)
+    meeting = task.meeting_point(percept)
+    rest = task.object_point(percept.future[9], task._predicted_joints)
+    assert meeting is not None and np.allclose(meeting, rest)
+    # Reactive (no anticipation): nothing is offered yet, so no meeting point.
+    reactive = _task(HandoverConfig(anticipation=False), predictor="oracle")
+    assert reactive.meeting_point(_percept_with_future(reactive, shifts)) is None
+    # A forecast that never rests: the last offered frame.
+    moving = np.array([towards_robot * k * 0.04 for k in range(1, 26)])
+    percept = _percept_with_future(task, moving)
+    last = task.object_point(percept.future[24], task._predicted_joints)
+    assert np.allclose(task.meeting_point(percept), last)
+
+
+def test_oracle_forecast_is_the_truth_and_anticipation_hands_over_sooner():
+    anticipating = _task(HandoverConfig(anticipation=True, lookahead_s=1.0), predictor="oracle", seed=3)
+    reactive = _task(HandoverConfig(anticipation=False), predictor="oracle", seed=3)
+    _run(anticipating), _run(reactive)
+    a, r = anticipating.metrics(), reactive.metrics()
+    assert a["success"] and r["success"]
+    assert a["reconstruction_mm"] < 0.1 and max(a["forecast_mm"].values()) < 0.1
+    assert a["time_to_handover_s"] <= r["time_to_handover_s"] - 0.2

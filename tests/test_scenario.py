@@ -25,7 +25,7 @@ def test_shipped_scenarios_validate(path):
     ({**BASE, "perception": {"burst_p": "high"}}, "'perception.burst_p' must be float"),
     ({**BASE, "perception": {"burst_p": 1.5}}, "burst_p must be in 0.0 .. 0.95"),
     ({"scenario": {"name": "t", "task": "juggle"}}, "'scenario.task' must be one of 'handover', 'teleop'"),
-    ({**BASE, "predictor": {"name": "oracle"}}, "unknown predictor 'oracle'"),
+    ({**BASE, "predictor": {"name": "clairvoyant"}}, "unknown predictor 'clairvoyant'; expected one of zero-velocity, constant-velocity, oracle"),
     ({**BASE, "motion": {"name": "dance"}}, "not a built-in motion"),
     ({**BASE, "sweep": {"grid": {"perception.nope": [1]}}}, "is not a scenario key"),
     ({"scenario": {"task": "handover"}}, "missing required key 'scenario.name'"),

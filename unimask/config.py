@@ -129,8 +129,8 @@ def preset(name: str, **overrides: Any) -> ModelConfig:
 # --- strict TOML loading -----------------------------------------------------------------------------
 
 
-def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file (tomllib; ``tomli`` on Python 3.10, which must then be installed)."""
+def _tomllib():
+    """tomllib, or ``tomli`` on Python 3.10 (which must then be installed)."""
     if sys.version_info >= (3, 11):
         import tomllib
     else:  # pragma: no cover - exercised on Python 3.10 only
@@ -138,12 +138,27 @@ def load_toml(path: str | Path) -> dict[str, Any]:
             import tomli as tomllib
         except ImportError as err:
             raise ImportError("reading TOML on Python 3.10 needs the 'tomli' package") from err
+    return tomllib
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file."""
+    tomllib = _tomllib()
     path = Path(path)
     try:
         with path.open("rb") as f:
             return tomllib.load(f)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path}: invalid TOML: {err}") from err
+
+
+def parse_toml_value(text: str) -> Any:
+    """One value in TOML syntax (``0.3``, ``true``, ``[1, 2]``, ``"a"``); anything else is the bare string."""
+    tomllib = _tomllib()
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
 
 
 def load_dataclass(cls: type[T], mapping: Mapping[str, Any], source: str, *, prefix: str = "") -> T:

@@ -52,6 +52,8 @@ class DataConfig:
         t_pred: predicted frames; the window is ``masks.t_obs + t_pred`` frames.
         stride: frames between consecutive training window starts.
         synthetic_fraction: share of each batch drawn from built-in synthetic motions (co-training).
+        synthetic_handovers: extra short reach-and-handover takes among the synthetic motions (more reach
+            onsets to learn from; see ``unimask.data.synthetic.handover_sequences``).
         random_yaw: rotate world-frame windows about the vertical by a random angle (augmentation).
         val_windows_per_take: protocol windows per S11 take for validation.
     """
@@ -62,6 +64,7 @@ class DataConfig:
     t_pred: int = 25
     stride: int = 1
     synthetic_fraction: float = 0.0
+    synthetic_handovers: int = 0
     random_yaw: bool = True
     val_windows_per_take: int = 32
 
@@ -74,6 +77,8 @@ class DataConfig:
             raise ValueError(f"synthetic_fraction must be in [0, 1], got {self.synthetic_fraction}")
         if self.t_pred < 1 or self.stride < 1:
             raise ValueError("t_pred and stride must be >= 1")
+        if not 0 <= self.synthetic_handovers <= 10_000:
+            raise ValueError(f"synthetic_handovers must be in 0 .. 10000, got {self.synthetic_handovers}")
 
 
 @dataclass(frozen=True)
@@ -197,8 +202,8 @@ def load_sources(cfg: TrainConfig, skeleton: Skeleton) -> tuple[WindowSource | N
     if cfg.data.dataset == "synthetic" or cfg.data.synthetic_fraction > 0:
         from unimask.data.synthetic import training_sequences
 
-        synthetic = WindowSource.from_sequences(training_sequences(frame=frame, seed=cfg.seed), skeleton,
-                                                cfg.window, 1)
+        sequences = training_sequences(frame=frame, seed=cfg.seed, handovers=cfg.data.synthetic_handovers)
+        synthetic = WindowSource.from_sequences(sequences, skeleton, cfg.window, 1)
     return dataset, synthetic
 
 

@@ -35,6 +35,9 @@ from unimask.skeleton import Skeleton
 
 __all__ = [
     "BASELINES",
+    "ORACLE",
+    "PREDICTOR_NAMES",
+    "OracleTrack",
     "check_ranges",
     "HORIZONS_MS",
     "ForecastLog",
@@ -42,11 +45,15 @@ __all__ = [
     "PerceptionConfig",
     "Perceiver",
     "build_perception",
+    "make_perceiver",
     "make_predictor",
 ]
 
 # Baselines that run online: those that need no future frames (interpolation does).
 BASELINES = tuple(name for name, cls in _ALL_BASELINES.items() if not cls.uses_future)
+# The simulation's ground truth as the predictor: the upper bound on what prediction can buy a task.
+ORACLE = "oracle"
+PREDICTOR_NAMES = (*BASELINES, ORACLE)
 HORIZONS_MS = (80, 160, 320, 400, 560, 1000)
 
 
@@ -115,8 +122,50 @@ def make_predictor(name: str, skeleton: Skeleton, t_obs: int = 10, t_pred: int =
     try:
         return StreamingPredictor.from_checkpoint(name, skeleton=skeleton)
     except FileNotFoundError:
-        raise FileNotFoundError(f"unknown predictor {name!r}; expected one of {', '.join(BASELINES)}, a shipped "
+        raise FileNotFoundError(f"unknown predictor {name!r}; expected one of {', '.join(PREDICTOR_NAMES)}, a shipped "
                                 f"checkpoint ({', '.join(shipped_checkpoints()) or 'none yet'}) or a file") from None
+
+
+def make_perceiver(name: str, pipeline: OcclusionPipeline, skeleton: Skeleton, delay_s: float, replay,
+                   t_pred: int = 25) -> Perceiver:
+    """The perception chain with the predictor ``name``; "oracle" reads the true motion from ``replay``."""
+    if name == ORACLE:
+        return Perceiver(pipeline, None, skeleton, delay_s, oracle=OracleTrack(replay, skeleton.predicted, t_pred))
+    return Perceiver(pipeline, make_predictor(name, skeleton), skeleton, delay_s)
+
+
+class OracleTrack:
+    """The true motion of the predicted joints, as a perfect reconstruction and forecast.
+
+    Reads every frame of the replayed clip once (world frame) and interpolates linearly between frames;
+    times past the clip hold its last frame, as the replay does.
+
+    Args:
+        replay: the task's :class:`sim.human.HumanReplay` (its pose is restored to t = 0 afterwards).
+        predicted: the skeleton's predicted joint indices.
+        t_pred: forecast frames.
+        fps: forecast frame rate [Hz].
+    """
+
+    def __init__(self, replay, predicted, t_pred: int = 25, fps: float = 25.0) -> None:
+        self.t_pred, self.fps, self.clip_fps = t_pred, fps, replay.fps
+        track = []
+        for i in range(replay.num_frames):
+            replay.set_time(i / replay.fps)
+            track.append(replay.joint_positions_world()[np.asarray(predicted)])
+        replay.set_time(0.0)
+        self.track = np.stack(track)  # (T, P, 3)
+
+    def at(self, t: float) -> np.ndarray:
+        """(P, 3) true positions at time ``t`` [s]."""
+        frame = min(max(t * self.clip_fps, 0.0), len(self.track) - 1.0)
+        i0 = int(np.floor(frame))
+        i1, alpha = min(i0 + 1, len(self.track) - 1), frame - i0
+        return (1.0 - alpha) * self.track[i0] + alpha * self.track[i1]
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(now (P, 3), future (t_pred, P, 3)) at ``t`` [s]."""
+        return self.at(t), np.stack([self.at(t + k / self.fps) for k in range(1, self.t_pred + 1)])
 
 
 class Percept(NamedTuple):
@@ -138,29 +187,37 @@ class Perceiver:
 
     Args:
         pipeline: the observation models.
-        predictor: the streaming predictor (skeleton y-up frame, as trained).
+        predictor: the streaming predictor (skeleton y-up frame, as trained); None with ``oracle``.
         skeleton: the human's skeleton (its ``predicted`` joints are what the predictor sees).
         delay_s: the pipeline's delay [s], so that ``Percept.obs_time`` is right.
+        oracle: instead of a predictor, the true motion (``now`` and ``future`` at ``obs_time``).
     """
 
-    def __init__(self, pipeline: OcclusionPipeline, predictor: StreamingPredictor, skeleton: Skeleton,
-                 delay_s: float = 0.0) -> None:
-        self.pipeline, self.predictor, self.skeleton = pipeline, predictor, skeleton
+    def __init__(self, pipeline: OcclusionPipeline, predictor: StreamingPredictor | None, skeleton: Skeleton,
+                 delay_s: float = 0.0, oracle: OracleTrack | None = None) -> None:
+        if (predictor is None) == (oracle is None):
+            raise ValueError("Perceiver needs exactly one of predictor and oracle")
+        self.pipeline, self.predictor, self.skeleton, self.oracle = pipeline, predictor, skeleton, oracle
         self.delay_s = delay_s
         self.predicted = np.asarray(skeleton.predicted)
 
     @property
     def fps(self) -> float:
-        return self.predictor.fps
+        return self.oracle.fps if self.oracle is not None else self.predictor.fps
 
     def reset(self, seed: int | np.random.Generator) -> None:
         self.pipeline.reset(seed)
-        self.predictor.reset()
+        if self.predictor is not None:
+            self.predictor.reset()
 
     def __call__(self, t: float, truth: np.ndarray) -> Percept:
         start = time.perf_counter()
         obs = self.pipeline(t, truth)
         mid = time.perf_counter()
+        if self.oracle is not None:
+            now, future = self.oracle(t - self.delay_s)
+            return Percept(t, t - self.delay_s, truth, obs.positions, obs.visible, now, future,
+                           (mid - start) * 1e3, (time.perf_counter() - mid) * 1e3)
         p = self.predicted
         self.predictor.observe(obs.positions[p] @ R_WORLD_FROM_SKEL, obs.visible[p], t)
         now_skel, future_skel, _ = self.predictor.predict()

@@ -17,12 +17,17 @@ The built-in policy (:meth:`HandoverTask.policy`) has four phases, the gripper a
 from the robot's side with its fingers closing sideways:
 
 - "wait": hold the ready pose until the hand is offered (its end ``offer_distance_m`` in front of the chest,
-  towards the robot) now or, anticipating, in the forecast;
-- "reach": go to the pre-grasp point ``pregrasp_m`` in front of the object where it *will* be
-  (``anticipation``: the forecast ``lookahead_s`` ahead) or where it is now (reconstruction only);
+  towards the robot) now or, anticipating, in any forecast frame up to ``lookahead_s`` ahead;
+- "reach": go to the pre-grasp point ``pregrasp_m`` in front of the object at the *meeting point*, where
+  the offered hand comes to rest. Without anticipation that is where the object is now; with it, the
+  first forecast frame up to ``lookahead_s`` at which the object is slower than ``rest_speed_mps`` (or the
+  last offered frame, the hand still moving at the horizon);
 - "approach": once at the pre-grasp point of the object's current estimate, move in onto it;
 - "close": within ``grasp_distance_m``, close the gripper and hold still; a miss (fingers shut on nothing)
   opens the gripper and goes back to "reach".
+
+The gripper's setpoint moves at most ``max_speed_mps`` (a collaborative robot's speed limit near people):
+that is what makes a head start, from knowing early where the hand will stop, worth something.
 """
 
 from __future__ import annotations
@@ -38,12 +43,11 @@ from sim.human import human_contacts
 from sim.retarget import ArmRetargeter
 from sim.tasks.common import (
     ForecastLog,
-    Perceiver,
     Percept,
     PerceptionConfig,
     build_perception,
     check_ranges,
-    make_predictor,
+    make_perceiver,
 )
 from sim.tasks.scene import build_scene
 from unimask.skeleton import Skeleton
@@ -62,7 +66,9 @@ class HandoverConfig:
     Attributes:
         hand: the human's hand holding the object ("right" or "left").
         anticipation: act on the forecast (where the hand will be) rather than the reconstruction only.
-        lookahead_s: how far ahead the forecast is read when anticipating [s].
+        lookahead_s: how far ahead the forecast is searched for the offer and the meeting point [s].
+        max_speed_mps: speed limit of the gripper's setpoint [m/s].
+        rest_speed_mps: the hand counts as at rest (the meeting point) below this speed [m/s].
         timeout_s: failure when no success by then [s].
         hold_s: how long the robot must hold the object after the human let go [s].
         release_after_s: the human lets go once both fingers have touched the object this long [s].
@@ -80,7 +86,9 @@ class HandoverConfig:
 
     hand: Literal["right", "left"] = "right"
     anticipation: bool = True
-    lookahead_s: float = 0.4
+    lookahead_s: float = 1.0
+    max_speed_mps: float = 0.5
+    rest_speed_mps: float = 0.1
     timeout_s: float = 13.0
     hold_s: float = 0.1
     release_after_s: float = 0.2
@@ -98,7 +106,9 @@ class HandoverConfig:
     def __post_init__(self) -> None:
         if self.hand not in ("right", "left"):
             raise ValueError(f"hand must be 'right' or 'left', got {self.hand!r}")
-        check_ranges(self, {"lookahead_s": (0.0, 1.0, "[s]"), "timeout_s": (0.1, 120.0, "[s]"),
+        check_ranges(self, {"lookahead_s": (0.0, 1.0, "[s]"), "max_speed_mps": (0.01, 10.0, "[m/s]"),
+                            "rest_speed_mps": (0.0, 5.0, "[m/s]"),
+                            "timeout_s": (0.1, 120.0, "[s]"),
                             "hold_s": (0.0, 5.0, "[s]"), "release_after_s": (0.0, 5.0, "[s]"),
                             "drop_after_s": (0.0, 5.0, "[s]"), "drop_height_m": (0.0, 2.0, "[m]"),
                             "offer_distance_m": (0.0, 1.0, "[m]"), "pregrasp_m": (0.0, 0.5, "[m]"),
@@ -131,7 +141,8 @@ class HandoverTask:
         clip: the human's motion (y-up skeleton frame), e.g. ``unimask.data.synthetic.reach_handover``.
         skeleton: its skeleton.
         perception: the occlusion models.
-        predictor: "zero-velocity", "constant-velocity", a shipped checkpoint name or a checkpoint file.
+        predictor: "zero-velocity", "constant-velocity", "oracle" (the true motion), a shipped checkpoint
+            name or a checkpoint file.
         config: rules, object, policy.
         control_hz: control rate [Hz].
         human_position: (x, y) of the human [m]; it faces +x, the arm.
@@ -163,8 +174,9 @@ class HandoverTask:
         self._chest = predicted.index(skeleton.index("Spine1"))
         delay = round(perception.delay_s * control_hz) / control_hz
         pipeline = build_perception(perception, self.model, self.data, self.replay.layout, skeleton, self.dt, seed)
-        self.perceiver = Perceiver(pipeline, make_predictor(predictor, skeleton), skeleton, delay)
+        self.perceiver = make_perceiver(predictor, pipeline, skeleton, delay, self.replay)
         self.lookahead_frames = max(1, round(config.lookahead_s * self.perceiver.fps))
+        self.ghost_frames = self.lookahead_frames  # the video's prediction ghost: the far end of the plan
         self.seed = seed
         self.reset(seed)
 
@@ -208,6 +220,7 @@ class HandoverTask:
         mujoco.mj_forward(self.model, self.data)
         self.arm.reset()
         self._ready_pos = self.data.site("ee").xpos.copy()
+        self._setpoint = self._ready_pos.copy()
         self.perceiver.reset(self.seed)
         self.log = ForecastLog(self.skeleton.predicted, self.control_hz, self.perceiver.fps)
         self.step_index, self.phase = 0, "wait"
@@ -253,12 +266,32 @@ class HandoverTask:
         end = joints[self._predicted_joints[list(self._joints)[1]]]
         return float((end - chest) @ towards_robot) >= self.config.offer_distance_m
 
+    def meeting_point(self, percept: Percept) -> np.ndarray | None:
+        """Where the gripper should meet the object (its centre, world [m]), or None while no hand is offered.
+
+        The handover happens where the hand comes to rest: the first frame, of the reconstruction and (when
+        anticipating) the forecast up to ``lookahead_s``, at which the hand is offered and the object moves
+        slower than ``rest_speed_mps``; failing that, the last offered frame (the hand is still moving).
+        """
+        cfg = self.config
+        frames = [percept.now]
+        if cfg.anticipation:
+            frames += list(percept.future[: self.lookahead_frames])
+        points = [self.object_point(pose, self._predicted_joints) for pose in frames]
+        meeting = None
+        for k, (pose, point) in enumerate(zip(frames, points)):
+            if not self.offered(pose):
+                continue
+            meeting = point
+            neighbour = points[k + 1] if k + 1 < len(points) else points[k - 1] if k else point
+            if np.linalg.norm(neighbour - point) * self.perceiver.fps < cfg.rest_speed_mps:
+                break
+        return meeting
+
     def policy(self, percept: Percept, ee: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
         """The built-in policy: (end-effector target [m], gripper quaternion, gripper command)."""
         cfg = self.config
-        names = self._predicted_joints
-        plan = percept.future[min(self.lookahead_frames, len(percept.future)) - 1] if cfg.anticipation else percept.now
-        object_now, object_plan = self.object_point(percept.now, names), self.object_point(plan, names)
+        object_now = self.object_point(percept.now, self._predicted_joints)
         away, quat = self.approach_rotation(object_now)
         if self.phase == "close":
             if self._hold_target is not None:
@@ -266,8 +299,9 @@ class HandoverTask:
             if not (self._fingers_shut() and self._fingers_on_object() == 0):
                 return self._grasp_target, quat, "closed"
             self.phase, self._grasp_target = "wait", None  # a miss: open and start over
-        offered_now, offered_plan = self.offered(percept.now), self.offered(plan)
-        if not (offered_now or offered_plan):
+        offered_now = self.offered(percept.now)
+        meeting = self.meeting_point(percept)
+        if meeting is None:
             self.phase = "wait"  # nothing offered (yet, or any more)
         elif self.phase == "wait":
             self.phase = "reach"
@@ -283,9 +317,17 @@ class HandoverTask:
             return object_now, quat, "closed"
         if self.phase == "approach":
             return object_now, quat, "open"
-        if self.phase == "reach":  # towards where the hand will be offered; once it is, where it is
-            return (pregrasp_now if offered_now else object_plan + away * cfg.pregrasp_m), quat, "open"
+        if self.phase == "reach":
+            return meeting + away * cfg.pregrasp_m, quat, "open"
         return self._ready_pos, quat, "open"
+
+    def limit_speed(self, target: np.ndarray) -> np.ndarray:
+        """Move the gripper's setpoint towards ``target`` by at most ``max_speed_mps`` per control period."""
+        step = target - self._setpoint
+        norm = np.linalg.norm(step)
+        max_step = self.config.max_speed_mps * self.dt
+        self._setpoint = self._setpoint + (step * (max_step / norm) if norm > max_step else step)
+        return self._setpoint.copy()
 
     def perceive(self) -> Percept:
         """Pose the human at the current time, move the held object with it, and run perception."""
@@ -313,7 +355,7 @@ class HandoverTask:
         start = time.perf_counter()
         ee = self.data.site("ee").xpos.copy()
         target, quat, gripper = self.policy(percept, ee)
-        command = self.arm.solve(target, quat, gripper=gripper)
+        command = self.arm.solve(self.limit_speed(target), quat, gripper=gripper)
         plan_ms = (time.perf_counter() - start) * 1e3
         self.act(command.ctrl)
         return HandoverStep(

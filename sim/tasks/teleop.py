@@ -28,12 +28,11 @@ from sim.human import R_WORLD_FROM_SKEL
 from sim.retarget import AvatarRetargeter
 from sim.tasks.common import (
     ForecastLog,
-    Perceiver,
     Percept,
     PerceptionConfig,
     build_perception,
     check_ranges,
-    make_predictor,
+    make_perceiver,
 )
 from sim.tasks.scene import build_scene
 from unimask.skeleton import Skeleton, fk
@@ -141,7 +140,8 @@ class TeleopTask:
         clip: the human's motion (y-up skeleton frame).
         skeleton: its skeleton (Human3.6M, 32 joints).
         perception: occlusion models; its ``delay_s`` adds to the latency.
-        predictor: "zero-velocity", "constant-velocity", a shipped checkpoint name or a checkpoint file.
+        predictor: "zero-velocity", "constant-velocity", "oracle" (the true motion), a shipped checkpoint
+            name or a checkpoint file.
         config: latency, compensation, placement.
         control_hz: control rate [Hz].
         human_position: (x, y) of the human [m].
@@ -164,8 +164,9 @@ class TeleopTask:
         delay_steps = round((perception.delay_s + config.latency_s) * control_hz)
         total = PerceptionConfig(**{**perception.__dict__, "delay_s": delay_steps / control_hz})
         pipeline = build_perception(total, self.model, self.data, self.replay.layout, skeleton, self.dt, seed)
-        self.perceiver = Perceiver(pipeline, make_predictor(predictor, skeleton), skeleton, total.delay_s)
+        self.perceiver = make_perceiver(predictor, pipeline, skeleton, total.delay_s, self.replay)
         self.lead_frames = round(total.delay_s * self.perceiver.fps) if config.compensate else 0
+        self.ghost_frames = self.lead_frames  # the video's prediction ghost: what drives the avatar
         self.completion = TrunkCompletion(skeleton)
         self.steps_total = int(round(min(config.duration_s, self.replay.duration) * control_hz))
         self.seed = seed

@@ -1044,6 +1044,21 @@ def benchmark_sequences(seed: int = 0, frame: str = "benchmark") -> list[Sequenc
     return [clip_to_sequence(clip, frame, take) for clip, take in _clips(seed)]
 
 
-def training_sequences(frame: str = "benchmark", seed: int = 0, takes: int = 8) -> list[Sequence]:
-    """Seeded clips of every motion with varied parameters, for co-training (``takes`` rounds)."""
-    return [clip_to_sequence(clip, frame, take) for k in range(takes // 2) for clip, take in _clips(seed + 100 + k)]
+def training_sequences(frame: str = "benchmark", seed: int = 0, takes: int = 8, handovers: int = 0) -> list[Sequence]:
+    """Seeded clips of every motion with varied parameters, for co-training (``takes`` rounds), plus
+    ``handovers`` reach-and-handover takes of their own (:func:`handover_sequences`)."""
+    rounds = [clip_to_sequence(clip, frame, take) for k in range(takes // 2) for clip, take in _clips(seed + 100 + k)]
+    return rounds + handover_sequences(handovers, frame, seed)
+
+
+def handover_sequences(count: int, frame: str = "benchmark", seed: int = 0) -> list[Sequence]:
+    """``count`` short reach-and-handover takes, each with its own onset (0.3–2 s), speed (0.8–1.25), hand
+    and target: many reach onsets, which the 12 s protocol clips have one of each. The generator seeds
+    start at 1,000,000, away from the small seeds that scenarios use."""
+    rng = np.random.default_rng([seed, 31])
+    sequences = []
+    for i in range(count):
+        clip = reach_handover(reach_start=float(rng.uniform(0.3, 2.0)), speed=float(rng.uniform(0.8, 1.25)),
+                              hand=("right", "left")[i % 2], seed=1_000_000 + int(rng.integers(1_000_000)))
+        sequences.append(clip_to_sequence(clip, frame, take=i + 1))
+    return sequences
