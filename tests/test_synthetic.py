@@ -260,3 +260,17 @@ def test_handover_rejects_bad_requests() -> None:
         reach_handover(speed=0.0)
     with pytest.raises(ValueError, match="expected one of left, right"):
         reach_handover(hand="both")
+
+
+def test_handover_sequences_vary_onset_speed_and_hand() -> None:
+    from unimask.data.synthetic import handover_sequences, training_sequences
+    from unimask.train import DataConfig
+
+    seqs = handover_sequences(4, frame="world", seed=3)
+    assert len(seqs) == 4 and len({s.num_frames for s in seqs}) > 1  # onset and speed change the length
+    assert all(np.isfinite(s.positions).all() for s in seqs)
+    again = handover_sequences(4, frame="world", seed=3)
+    assert all(np.array_equal(a.positions, b.positions) for a, b in zip(seqs, again))
+    assert len(training_sequences("world", seed=3, takes=2, handovers=4)) == len(training_sequences("world", 3, 2)) + 4
+    with pytest.raises(ValueError, match="synthetic_handovers must be in 0 .. 10000"):
+        DataConfig(synthetic_handovers=-1)
