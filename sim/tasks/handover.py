@@ -283,8 +283,9 @@ class HandoverTask:
             if not self.offered(pose):
                 continue
             meeting = point
-            neighbour = points[k + 1] if k + 1 < len(points) else points[k - 1] if k else point
-            if np.linalg.norm(neighbour - point) * self.perceiver.fps < cfg.rest_speed_mps:
+            # Speed over the step to the next frame (from the previous one at the last frame; 0 for one frame).
+            other = points[k + 1] if k + 1 < len(points) else points[max(k - 1, 0)]
+            if np.linalg.norm(other - point) * self.perceiver.fps < cfg.rest_speed_mps:
                 break
         return meeting
 
