@@ -156,16 +156,15 @@ class OracleTrack:
         replay.set_time(0.0)
         self.track = np.stack(track)  # (T, P, 3)
 
-    def at(self, t: float) -> np.ndarray:
-        """(P, 3) true positions at time ``t`` [s]."""
-        frame = min(max(t * self.clip_fps, 0.0), len(self.track) - 1.0)
-        i0 = int(np.floor(frame))
-        i1, alpha = min(i0 + 1, len(self.track) - 1), frame - i0
-        return (1.0 - alpha) * self.track[i0] + alpha * self.track[i1]
-
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(now (P, 3), future (t_pred, P, 3)) at ``t`` [s]."""
-        return self.at(t), np.stack([self.at(t + k / self.fps) for k in range(1, self.t_pred + 1)])
+        """(now (P, 3), future (t_pred, P, 3)) at ``t`` [s]: the track at t, t + 1/fps, … (clamped to the clip)."""
+        times = t + np.arange(self.t_pred + 1) / self.fps
+        frames = np.clip(times * self.clip_fps, 0.0, len(self.track) - 1.0)
+        i0 = np.floor(frames).astype(int)
+        i1 = np.minimum(i0 + 1, len(self.track) - 1)
+        alpha = (frames - i0)[:, None, None]
+        poses = (1.0 - alpha) * self.track[i0] + alpha * self.track[i1]
+        return poses[0], poses[1:]
 
 
 class Percept(NamedTuple):
