@@ -16,6 +16,12 @@ VARIANTS = {
     "no_pa": {"use_pose_aggregation": False},
     "no_dct": {"use_dct": False},
     "no_temporal_mlp": {"use_temporal_mlp": False},
+    "temporal_mlp_on_motion": {"temporal_mlp_input": "motion"},
+    "linear_skip": {"linear_skip_rank": 8},
+    "relative_input": {"relative_input_gain": 10.0, "linear_skip_rank": 8},
+    "anchored": {"anchor_observed": True, "temporal_mlp_input": "motion"},
+    "linear_spatial_temporal_mlp": {"temporal_mlp_input": "motion", "temporal_mlp_spatial": "per_frame",
+                                    "temporal_mlp_norm": False, "use_dct": False},
     "causal": {"causal": True, "use_dct": False},
     "no_encoder": {"encoder_depth": 0},
     "no_decoder": {"decoder_depth": 0},
@@ -93,8 +99,10 @@ def test_other_skeletons_and_channels():
     assert UniMaskM(cfg, skeleton)(x, visible).shape == (2, cfg.window, skeleton.num_predicted, 6)
 
 
-def test_untrained_model_predicts_reference_and_keeps_units():
-    cfg = _small()
+@pytest.mark.parametrize("variant", ["default", "temporal_mlp_on_motion", "linear_spatial_temporal_mlp", "linear_skip",
+                                     "relative_input"])
+def test_untrained_model_predicts_reference_and_keeps_units(variant):
+    cfg = _small(**VARIANTS[variant])
     model = UniMaskM(cfg, SKELETON)
     x, visible = _inputs(cfg)
     scale, offset = torch.tensor([1000.0, 10.0, 1.0]), torch.tensor([5.0, -3.0, 0.5])
@@ -105,6 +113,25 @@ def test_untrained_model_predicts_reference_and_keeps_units():
     torch.testing.assert_close(pred[visible], (x * scale + offset)[visible], rtol=1e-5, atol=1e-3)
     last = (x * scale + offset)[:, cfg.window // 3 - 1]
     torch.testing.assert_close(pred[:, -1], last, rtol=1e-5, atol=1e-3)
+
+
+def test_anchored_output_passes_through_observations_and_holds_the_shift():
+    torch.manual_seed(0)
+    cfg = _small(anchor_observed=True)
+    model = UniMaskM(cfg, SKELETON).eval()
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+        x, visible = _inputs(cfg)
+        pred = model(x, visible)
+        free = UniMaskM(cfg.replace(anchor_observed=False), SKELETON).eval()
+        free.load_state_dict(model.state_dict())
+        unanchored = free(x, visible)
+    torch.testing.assert_close(pred[visible], x[visible], rtol=0, atol=1e-5)
+    assert not torch.allclose(unanchored[visible], x[visible], atol=1e-3)  # the weights are not trivially exact
+    last = cfg.window // 3 - 1  # forecast: every future frame is shifted by the last observed frame's miss
+    shift = x[:, last] - unanchored[:, last]
+    torch.testing.assert_close(pred[:, last + 1 :], unanchored[:, last + 1 :] + shift[:, None], rtol=0, atol=1e-5)
 
 
 def test_normalisation_is_equivariant():
@@ -126,6 +153,19 @@ def test_normalisation_is_equivariant():
     assert {"data_mean", "data_std"} <= set(scaled.state_dict())
     with pytest.raises(ValueError, match="std"):
         scaled.set_normalisation(torch.zeros(3), torch.zeros(3))
+
+
+def test_velocity_loss_scores_the_step_from_the_observation():
+    target = torch.randn(1, 4, 1, 3)
+    visible = torch.tensor([[[True], [True], [False], [False]]])
+    offset = torch.tensor([0.3, 0.0, 0.4])  # |offset| = 0.5
+    pred = target + offset  # wrong everywhere by the same offset: no velocity error inside the forecast
+    torch.testing.assert_close(UniMaskM.loss(pred, target, visible), torch.tensor(0.5))
+    # Differences at hidden frames 2 and 3: the jump from the observed frame 1 is off by 0.5, frame 3 by 0.
+    torch.testing.assert_close(UniMaskM.loss(pred, target, visible, velocity_weight=2.0), torch.tensor(0.5 + 0.5))
+    # With loss_on="all" every difference counts, frame 1's included (both frames visible there: 0).
+    torch.testing.assert_close(UniMaskM.loss(pred, target, visible, "all", velocity_weight=3.0),
+                               torch.tensor(0.5 + 3.0 * 0.5 / 3))
 
 
 def test_loss_on_hidden_and_all():
@@ -211,6 +251,10 @@ def test_presets_and_overrides():
         ModelConfig(causal=True, use_dct=True)
     with pytest.raises(ValueError, match="divide"):
         ModelConfig(dim=100, heads=8)
+    with pytest.raises(ValueError, match="temporal_mlp_input must be one of delta, motion, got 'signal'"):
+        ModelConfig(temporal_mlp_input="signal")
+    with pytest.raises(ValueError, match="temporal_mlp_spatial must be one of none, shared, per_frame"):
+        ModelConfig(temporal_mlp_spatial="yes")
 
 
 @dataclasses.dataclass(frozen=True)

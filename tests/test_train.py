@@ -33,6 +33,12 @@ def test_strict_config_errors_name_file_and_key(tmp_path):
         load_train_config(bad)
     with pytest.raises(ConfigError, match="no such config"):
         load_train_config(tmp_path / "absent.toml")
+    bad.write_text('[optim]\nvelocity_weight = -1.0\n')
+    with pytest.raises(ConfigError, match=r"bad.toml.*velocity_weight must be >= 0"):
+        load_train_config(bad)
+    bad.write_text('[model]\ntemporal_mlp_input = "signal"\n')
+    with pytest.raises(ConfigError, match=r"bad.toml.*temporal_mlp_input must be one of delta, motion"):
+        load_train_config(bad)
 
 
 def test_resolved_config_round_trips(tmp_path):

@@ -21,6 +21,8 @@ from .skeleton import PARTITIONS
 __all__ = ["ConfigError", "ModelConfig", "PRESETS", "preset", "load_dataclass", "load_toml"]
 
 T = TypeVar("T")
+TEMPORAL_MLP_INPUTS = ("delta", "motion")
+TEMPORAL_MLP_SPATIAL = ("none", "shared", "per_frame")
 
 
 class ConfigError(ValueError):
@@ -44,6 +46,24 @@ class ModelConfig:
         use_dct: work on DCT coefficients along time (orthonormal DCT-II, inverted on the output).
         use_temporal_mlp: refine the output with residual MLP blocks that mix along time (siMLPe-style).
         temporal_mlp_depth: number of those blocks (read only when ``use_temporal_mlp``).
+        temporal_mlp_input: what the Temporal-MLP refines: "delta" (the network's correction only) or
+            "motion" (the reference plus the correction, as siMLPe mixes its whole input sequence; this
+            gives it a direct path from the observed frames to the predicted ones).
+        temporal_mlp_spatial: each Temporal-MLP block also mixes joints and channels after the time mixing,
+            as siMLPe's spatial layers do: "none", "shared" (one linear map over J·C for all frames) or
+            "per_frame" (one per frame, so each horizon gets its own correction).
+        temporal_mlp_norm: LayerNorm in each Temporal-MLP block (siMLPe's); False = a per-feature gain only,
+            so that a block's correction can scale with the motion (a linear extrapolation stays linear).
+        linear_skip_rank: rank of a linear map from the whole filled window to the correction, added to
+            the network's (0: none). A linear extrapolation of every joint from every joint's last frames
+            beats the tiny transformer at 80 ms; this path gives the model that directly.
+        relative_input_gain: also give the network each joint's motion relative to its last visible value,
+            times this gain (0: off); normalised poses dwarf a frame's motion, so without it velocities
+            reach the network only as small differences of large inputs.
+        anchor_observed: shift the output so that it passes through every visible entry exactly, carrying
+            each joint's shift into its hidden frames as X_fill carries values (held after the joint's last
+            visible frame, interpolated between two). Without it the DCT-domain output misses the observed
+            frames by as much as it misses the first predicted ones, and the forecast starts off the body.
         causal: a token attends only to tokens of its own and earlier frames, and the Temporal-MLP mixes
             only earlier frames into later ones (requires ``use_dct=False``; X_fill still interpolates gaps).
         use_emb_kin: add a learnable embedding per body part (emb_kin) to its tokens.
@@ -63,6 +83,12 @@ class ModelConfig:
     use_dct: bool = True
     use_temporal_mlp: bool = True
     temporal_mlp_depth: int = 4
+    temporal_mlp_input: str = "delta"
+    temporal_mlp_spatial: str = "none"
+    temporal_mlp_norm: bool = True
+    linear_skip_rank: int = 0
+    relative_input_gain: float = 0.0
+    anchor_observed: bool = False
     causal: bool = False
     use_emb_kin: bool = True
     window: int = 35
@@ -73,15 +99,23 @@ class ModelConfig:
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("encoder_depth", "decoder_depth", "temporal_mlp_depth"):
+        for name in ("encoder_depth", "decoder_depth", "temporal_mlp_depth", "linear_skip_rank"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.dim % self.heads:
             raise ValueError(f"heads ({self.heads}) must divide dim ({self.dim})")
+        if self.relative_input_gain < 0:
+            raise ValueError(f"relative_input_gain must be >= 0, got {self.relative_input_gain}")
         if self.mlp_ratio <= 0:
             raise ValueError(f"mlp_ratio must be > 0, got {self.mlp_ratio}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        if self.temporal_mlp_input not in TEMPORAL_MLP_INPUTS:
+            raise ValueError(f"temporal_mlp_input must be one of {', '.join(TEMPORAL_MLP_INPUTS)}, "
+                             f"got {self.temporal_mlp_input!r}")
+        if self.temporal_mlp_spatial not in TEMPORAL_MLP_SPATIAL:
+            raise ValueError(f"temporal_mlp_spatial must be one of {', '.join(TEMPORAL_MLP_SPATIAL)}, "
+                             f"got {self.temporal_mlp_spatial!r}")
         if self.partition not in PARTITIONS:
             raise ValueError(f"partition must be one of {', '.join(PARTITIONS)}, got {self.partition!r}")
         if self.causal and self.use_dct:

@@ -7,7 +7,10 @@ L body-part patches, D token width)::
       └─ DCT along T (optional) ── patchify: L × (B,T,J_l·C) ── embed: one Linear per patch → (B,T·L,D)
          + emb_mix = sinusoidal emb_pos(t) + emb_kin(l) + emb_mask · [token hidden]
       └─ forward_encoder ── forward_decoder (+ emb_mix again) ── aggregate → (B,T,J,C) delta
+      └─ + linear_skip(X_fill) (optional, a low-rank linear map of the whole window)
       └─ Temporal-MLP (optional) ── + X_ref ── inverse DCT ── de-normalise ──► prediction (B,T,J,C)
+         (with ``temporal_mlp_input = "motion"`` the Temporal-MLP refines delta + X_ref instead)
+      └─ anchor_observed (optional): + fill_missing(X_fill − Y) so that Y passes through the observations
 
 The paper's Eq. 1: ``Y = f(X_fill) + X_ref``. Tokens are ordered frame-major: token ``t·L + l`` is patch
 ``l`` of frame (or DCT coefficient) ``t``. A token is visible only if all its joints are visible in that
@@ -64,26 +67,68 @@ class LossResult(NamedTuple):
     pred: torch.Tensor
 
 
-class TemporalMLP(nn.Module):
-    """siMLPe-style refinement: residual blocks ``y ← y + LayerNorm(W_t y)`` mixing along time only.
+class Gain(nn.Module):
+    """Per-feature affine ``y * weight + bias``: a LayerNorm without the normalisation, which would discard
+    how large a correction must be (a fast motion needs a larger one than a slow one)."""
 
-    The LayerNorm gains start at zero, so every block starts as the identity. With ``causal`` the time
+    def __init__(self, features: int) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(features))
+        self.bias = nn.Parameter(torch.zeros(features))
+
+    def forward(self, y: torch.Tensor) -> torch.Tensor:
+        return y * self.weight + self.bias
+
+
+class PerFrameLinear(nn.Module):
+    """A separate linear map over the features for every frame: (B, T, F) → (B, T, F).
+
+    One shared map can only scale a single spatial pattern over the horizon; a forecast's best linear
+    correction differs per horizon (how far the arm swing is extrapolated at 80 ms versus 1 s).
+    """
+
+    def __init__(self, frames: int, features: int) -> None:
+        super().__init__()
+        bound = math.sqrt(3.0 / features)
+        self.weight = nn.Parameter(torch.empty(frames, features, features).uniform_(-bound, bound))
+        self.bias = nn.Parameter(torch.zeros(frames, features))
+
+    def forward(self, y: torch.Tensor) -> torch.Tensor:
+        return torch.einsum("tfg,btg->btf", self.weight, y) + self.bias
+
+
+def _spatial_mixer(kind: str, frames: int, features: int) -> nn.Module:
+    return nn.Linear(features, features) if kind == "shared" else PerFrameLinear(frames, features)
+
+
+class TemporalMLP(nn.Module):
+    """siMLPe-style refinement: residual blocks ``y ← y + LayerNorm(W_t y)`` mixing along time (and with
+    ``spatial``, ``y ← y + LayerNorm(W_s(W_t y))``: along time, then across features, with one W_s for all
+    frames ("shared") or one per frame ("per_frame")).
+
+    The LayerNorm (or, with ``normalise=False``, plain per-feature) gains start at zero, so every block
+    starts as the identity. With ``causal`` the time
     mixing is lower-triangular (frame t reads frames ≤ t).
     """
 
-    def __init__(self, frames: int, features: int, depth: int, causal: bool) -> None:
+    def __init__(self, frames: int, features: int, depth: int, causal: bool, spatial: str = "none",
+                 normalise: bool = True) -> None:
         super().__init__()
         self.mix = nn.ModuleList(nn.Linear(frames, frames) for _ in range(depth))
-        self.norm = nn.ModuleList(nn.LayerNorm(features) for _ in range(depth))
+        self.spatial = nn.ModuleList(_spatial_mixer(spatial, frames, features) for _ in range(depth)) \
+            if spatial != "none" else None
+        self.norm = nn.ModuleList(nn.LayerNorm(features) if normalise else Gain(features) for _ in range(depth))
         for norm in self.norm:
             nn.init.zeros_(norm.weight)
         self.register_buffer("time_mask", torch.ones(frames, frames).tril() if causal else None, persistent=False)
 
     def forward(self, y: torch.Tensor) -> torch.Tensor:
         """(B, T, F) → (B, T, F)."""
-        for mix, norm in zip(self.mix, self.norm):
+        for i, (mix, norm) in enumerate(zip(self.mix, self.norm)):
             weight = mix.weight if self.time_mask is None else mix.weight * self.time_mask
             z = torch.einsum("st,btf->bsf", weight, y) + mix.bias.view(1, -1, 1)
+            if self.spatial is not None:
+                z = self.spatial[i](z)
             y = y + norm(z)
         return y
 
@@ -135,6 +180,15 @@ def _transformer(cfg: ModelConfig, depth: int) -> Transformer | None:
     return Transformer(cfg, depth) if depth else None
 
 
+def _mean_error(pred: torch.Tensor, target: torch.Tensor, where: torch.Tensor | None) -> torch.Tensor:
+    """Mean L2 error over the last axis, over all entries or those where ``where`` (B, T, J) is True."""
+    err = torch.linalg.vector_norm(pred - target, dim=-1)  # (B, T, J)
+    if where is None:
+        return err.mean()
+    total = torch.where(where, err, torch.zeros((), dtype=err.dtype, device=err.device)).sum()
+    return total / where.sum().clamp(min=1)
+
+
 class UniMaskM(nn.Module):
     """UNIMASK-M over the predicted joints of ``skeleton``.
 
@@ -156,7 +210,8 @@ class UniMaskM(nn.Module):
         order = torch.tensor([j for _, joints in self.patches for j in joints])
         self.register_buffer("patch_order", order, persistent=False)  # patch-ordered position → joint
         self.register_buffer("patch_inverse", order.argsort(), persistent=False)
-        self.patch_embed = nn.ModuleList(nn.Linear(n * C, D) for n in self.patch_sizes)
+        C_in = 2 * C if config.relative_input_gain else C  # absolute and relative channels
+        self.patch_embed = nn.ModuleList(nn.Linear(n * C_in, D) for n in self.patch_sizes)
 
         self.register_buffer("emb_pos", sinusoidal_embedding(T, D).view(T, 1, D), persistent=False)
         self.emb_kin = nn.Parameter(torch.zeros(L, D)) if config.use_emb_kin else None
@@ -175,8 +230,12 @@ class UniMaskM(nn.Module):
         else:
             self.aggregation, self.head = None, None
             self.patch_heads = nn.ModuleList(nn.Linear(D, n * C) for n in self.patch_sizes)
-        self.temporal_mlp = (TemporalMLP(T, J * C, config.temporal_mlp_depth, config.causal)
+        self.temporal_mlp = (TemporalMLP(T, J * C, config.temporal_mlp_depth, config.causal,
+                                         config.temporal_mlp_spatial, config.temporal_mlp_norm)
                              if config.use_temporal_mlp else None)
+        self.linear_skip = (nn.Sequential(nn.Linear(T * J * C_in, config.linear_skip_rank, bias=False),
+                                          nn.Linear(config.linear_skip_rank, T * J * C))
+                            if config.linear_skip_rank else None)
         self.register_buffer("dct", dct_matrix(T) if config.use_dct else None, persistent=False)
         self.register_buffer("data_mean", torch.zeros(J, C))
         self.register_buffer("data_std", torch.ones(J, C))
@@ -186,11 +245,15 @@ class UniMaskM(nn.Module):
         for module in self.modules():
             if isinstance(module, nn.Linear):
                 nn.init.xavier_uniform_(module.weight)
-                nn.init.zeros_(module.bias)
+                if module.bias is not None:
+                    nn.init.zeros_(module.bias)
         for param in (self.emb_kin, self.emb_mask):
             if param is not None:
                 nn.init.normal_(param, std=0.02)
-        for head in [self.head] if self.head is not None else self.patch_heads:
+        zero_at_start = [self.head] if self.head is not None else list(self.patch_heads)
+        if self.linear_skip is not None:
+            zero_at_start.append(self.linear_skip[1])
+        for head in zero_at_start:
             nn.init.zeros_(head.weight)  # the untrained model predicts X_ref
 
     # --- sizes, normalisation ------------------------------------------------------------------------
@@ -288,11 +351,15 @@ class UniMaskM(nn.Module):
         self._check_inputs(x, visible)
         x_fill = fill_missing((x - self.data_mean) / self.data_std, visible)
         x_ref = reference_motion(x_fill, visible)
-        tokens, emb_mix = self.embed(self.patchify(self._to_coefficients(x_fill)), self.token_visibility(visible))
+        net_input = self._network_input(x_fill, visible)
+        coefficients = self._to_coefficients(net_input)
+        tokens, emb_mix = self.embed(self.patchify(coefficients), self.token_visibility(visible))
         delta = self.aggregate(self.forward_decoder(self.forward_encoder(tokens), emb_mix))  # (B, T, J, C)
-        if self.temporal_mlp is not None:
-            delta = self.temporal_mlp(delta.flatten(2)).view_as(delta)
-        y = self._to_frames(delta + self._to_coefficients(x_ref))
+        if self.linear_skip is not None:
+            delta = delta + self.linear_skip(coefficients.flatten(1)).view_as(delta)
+        y = self._to_frames(self._refine(delta, self._to_coefficients(x_ref)))
+        if self.config.anchor_observed:
+            y = y + fill_missing(x_fill - y, visible)
         return y * self.data_std + self.data_mean
 
     def forward_loss(
@@ -310,7 +377,8 @@ class UniMaskM(nn.Module):
 
     @staticmethod
     def loss(
-        pred: torch.Tensor, target: torch.Tensor, visible: torch.Tensor, loss_on: Literal["hidden", "all"] = "hidden"
+        pred: torch.Tensor, target: torch.Tensor, visible: torch.Tensor, loss_on: Literal["hidden", "all"] = "hidden",
+        velocity_weight: float = 0.0,
     ) -> torch.Tensor:
         """Mean per-joint L2 error (MPJPE-style, input units) on the hidden entries, or on all entries.
 
@@ -320,18 +388,44 @@ class UniMaskM(nn.Module):
             pred, target: (B, T, J, C).
             visible: (B, T, J) bool, True = given to the model.
             loss_on: "hidden" (0 when nothing is hidden) or "all".
+            velocity_weight: weight of siMLPe's velocity term, the same error on frame-to-frame differences;
+                visible entries count as given, so a forecast's first step is scored from the observation.
 
         Returns:
             Scalar loss.
         """
         if loss_on not in ("hidden", "all"):
             raise ValueError(f"loss_on must be 'hidden' or 'all', got {loss_on!r}")
-        err = torch.linalg.vector_norm(pred - target, dim=-1)  # (B, T, J)
-        if loss_on == "all":
-            return err.mean()
-        hidden = ~visible
-        total = torch.where(hidden, err, torch.zeros((), dtype=err.dtype, device=err.device)).sum()
-        return total / hidden.sum().clamp(min=1)
+        loss = _mean_error(pred, target, None if loss_on == "all" else ~visible)
+        if velocity_weight:
+            given = torch.where(visible.unsqueeze(-1), target, pred)
+            hidden = None if loss_on == "all" else ~visible[:, 1:]
+            loss = loss + velocity_weight * _mean_error(given.diff(dim=1), target.diff(dim=1), hidden)
+        return loss
+
+    def _network_input(self, x_fill: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+        """X_fill, with ``relative_input_gain`` also each joint's motion relative to its last visible value.
+
+        Normalised poses are large next to a frame's motion, so velocities are small differences of large
+        inputs; the relative channels give them to the network at a usable scale.
+        """
+        gain = self.config.relative_input_gain
+        if not gain:
+            return x_fill
+        T = x_fill.shape[1]
+        frame = torch.arange(T, device=x_fill.device).view(1, T, 1)
+        last = torch.where(visible, frame, 0).amax(dim=1)  # (B, J); 0 for a never-visible joint (filled 0)
+        anchor = x_fill.gather(1, last[:, None, :, None].expand(-1, 1, -1, x_fill.shape[-1]))
+        return torch.cat([x_fill, gain * (x_fill - anchor)], dim=-1)
+
+    def _refine(self, delta: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+        """delta + reference, with the Temporal-MLP applied to the delta or to the sum (``temporal_mlp_input``)."""
+        if self.temporal_mlp is None:
+            return delta + reference
+        if self.config.temporal_mlp_input == "delta":
+            return self.temporal_mlp(delta.flatten(2)).view_as(delta) + reference
+        motion = delta + reference
+        return self.temporal_mlp(motion.flatten(2)).view_as(motion)
 
     # --- helpers -------------------------------------------------------------------------------------
 

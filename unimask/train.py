@@ -83,7 +83,8 @@ class DataConfig:
 
 @dataclass(frozen=True)
 class OptimConfig:
-    """Optimisation: AdamW, linear warm-up then cosine decay to ``final_lr_ratio`` × lr."""
+    """Optimisation: AdamW, linear warm-up then cosine decay to ``final_lr_ratio`` × lr; the loss is MPJPE on
+    ``loss_on`` entries plus ``velocity_weight`` × the same error on frame-to-frame differences."""
 
     steps: int = 20000
     batch_size: int = 128
@@ -93,8 +94,11 @@ class OptimConfig:
     final_lr_ratio: float = 0.05
     grad_clip: float = 1.0
     loss_on: str = "all"
+    velocity_weight: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.velocity_weight < 0:
+            raise ValueError(f"velocity_weight must be >= 0, got {self.velocity_weight}")
         if self.steps < 1 or self.batch_size < 1:
             raise ValueError("steps and batch_size must be >= 1")
         if self.loss_on not in ("all", "hidden"):
@@ -391,7 +395,7 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
         x, visible = x.to(device), visible.to(device)
         with autocast:
             pred = net(x, visible)  # through the DDP wrapper, so gradients are all-reduced
-        loss = UniMaskM.loss(pred.float(), x, visible, cfg.optim.loss_on)
+        loss = UniMaskM.loss(pred.float(), x, visible, cfg.optim.loss_on, cfg.optim.velocity_weight)
         if not math.isfinite(loss.item()):
             raise TrainingStopped(f"non-finite loss ({loss.item()}) at step {step}; lower optim.lr or check the data")
         opt.zero_grad(set_to_none=True)
