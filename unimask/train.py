@@ -437,7 +437,11 @@ def _load_initial_weights(model: UniMaskM, init: str) -> None:
 
     path = resolve_checkpoint(init)
     state = torch.load(path, map_location="cpu", weights_only=True)
-    if state.get("model_config") != dataclasses.asdict(model.config):
+    try:  # a checkpoint from before an option existed has that option's default
+        same = ModelConfig(**state.get("model_config", {})) == model.config
+    except (TypeError, ValueError):
+        same = False
+    if not same:
         raise CheckpointError(f"{path}: init checkpoint's model config differs from this run's [model]")
     model.load_state_dict(state["model"])
 
