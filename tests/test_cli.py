@@ -64,3 +64,18 @@ def test_eval_scores_a_checkpoint_beside_the_baselines(tmp_path, capsys):
     assert main(["train", str(config), "--out", str(world)]) == 0
     assert main(["eval", "--checkpoint", str(world / "best.pt")]) == 2
     assert "'world' frame" in capsys.readouterr().err
+
+
+def test_bench_times_a_checkpoint_beside_a_preset(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--presets", "tiny", "--checkpoints", "h36m-world", "--repeats", "3",
+                 "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    timed = result["checkpoints"]["h36m-world"]
+    from unimask.online import load_checkpoint
+
+    assert timed["params"] == load_checkpoint("h36m-world")[0].num_parameters()  # the checkpoint's model, timed
+    assert "tiny" in result["presets"]
+    assert timed["latency_ms_p50"] > 0 and timed["streaming_step_ms_p50"] > 0
+    assert main(["bench", "--presets", "tiny", "--checkpoints", "absent.pt", "--repeats", "1"]) != 0
+    assert "absent.pt" in capsys.readouterr().err

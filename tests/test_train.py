@@ -108,3 +108,10 @@ def test_init_takes_a_checkpoint_from_before_an_option_and_refuses_another_model
     assert all(torch.equal(a, b) for a, b in zip(source.state_dict().values(), target.state_dict().values()))
     with pytest.raises(CheckpointError, match=r"old.pt: init checkpoint's model config differs"):
         _load_initial_weights(UniMaskM(cfg.model.replace(linear_skip_rank=4), h36m_skeleton()), str(tmp_path / "old.pt"))
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "configs").rglob("*.toml")),
+                         ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_every_config_in_the_repository_loads(path):
+    cfg = load_train_config(path)  # strict: an unknown key or a bad value raises
+    assert cfg.optim.steps >= 1 and cfg.model.window == cfg.window

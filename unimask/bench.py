@@ -34,32 +34,42 @@ def time_call(fn, repeats: int, warmup: int = 5) -> np.ndarray:
 
 
 @torch.no_grad()
-def bench_models(presets: list[str], repeats: int = 50, t_obs: int = 10, t_pred: int = 25) -> dict:
+def bench_models(presets: list[str], repeats: int = 50, t_obs: int = 10, t_pred: int = 25,
+                 checkpoints: list[str] = ()) -> dict:
     """Parameters, batch-1 latency p50/p99 [ms], batch-256 throughput [windows/s] and the streaming step
-    cost [ms] (one new frame in, reconstruction + forecast out) for each preset, forecast task, S3."""
+    cost [ms] (one new frame in, reconstruction + forecast out) for each preset (forecast task, S3) and
+    for each checkpoint (a file or a shipped name), measured in one run so they compare side by side."""
     skeleton = h36m_skeleton(22)
     window = t_obs + t_pred
-    results = {}
-    for name in presets:
-        model = UniMaskM(preset(name, window=window), skeleton).eval()
-        x1 = torch.randn(1, window, skeleton.num_predicted, 3)
-        v1 = forecast_mask(1, t_obs, t_pred, skeleton.num_predicted)
-        lat = time_call(lambda m=model, x=x1, v=v1: m(x, v), repeats) * 1000
-        xb = torch.randn(256, window, skeleton.num_predicted, 3)
-        vb = forecast_mask(256, t_obs, t_pred, skeleton.num_predicted)
-        big = time_call(lambda m=model, x=xb, v=vb: m(x, v), max(3, repeats // 10), warmup=1)
-        stream = _streaming_step_ms(model, skeleton, t_obs, t_pred, repeats)
-        results[name] = {
-            "params": model.num_parameters(),
-            "latency_ms_p50": round(float(np.median(lat)), 3),
-            "latency_ms_p99": round(float(np.percentile(lat, 99)), 3),
-            "throughput_windows_per_s": round(float(256 / np.median(big)), 1),
-            "streaming_step_ms_p50": stream,
-        }
+    results = {name: _bench_model(UniMaskM(preset(name, window=window), skeleton).eval(), skeleton, t_obs, t_pred,
+                                  repeats) for name in presets}
     out = {"threads": torch.get_num_threads(), "presets": results}
+    if checkpoints:
+        from unimask.online import load_checkpoint
+
+        out["checkpoints"] = {}
+        for name in checkpoints:
+            model, info = load_checkpoint(name)
+            out["checkpoints"][name] = _bench_model(model.eval(), model.skeleton, info["t_obs"], info["t_pred"],
+                                                    repeats)
     if "base" in results and "tiny" in results:
         out["base_over_tiny_latency"] = round(results["base"]["latency_ms_p50"] / results["tiny"]["latency_ms_p50"], 2)
     return out
+
+
+def _bench_model(model: UniMaskM, skeleton, t_obs: int, t_pred: int, repeats: int) -> dict:
+    window, joints = t_obs + t_pred, skeleton.num_predicted
+    x1, v1 = torch.randn(1, window, joints, 3), forecast_mask(1, t_obs, t_pred, joints)
+    lat = time_call(lambda: model(x1, v1), repeats) * 1000
+    xb, vb = torch.randn(256, window, joints, 3), forecast_mask(256, t_obs, t_pred, joints)
+    big = time_call(lambda: model(xb, vb), max(3, repeats // 10), warmup=1)
+    return {
+        "params": model.num_parameters(),
+        "latency_ms_p50": round(float(np.median(lat)), 3),
+        "latency_ms_p99": round(float(np.percentile(lat, 99)), 3),
+        "throughput_windows_per_s": round(float(256 / np.median(big)), 1),
+        "streaming_step_ms_p50": _streaming_step_ms(model, skeleton, t_obs, t_pred, repeats),
+    }
 
 
 def _streaming_step_ms(model: UniMaskM, skeleton, t_obs: int, t_pred: int, repeats: int) -> float:

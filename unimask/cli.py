@@ -73,6 +73,8 @@ def build_parser() -> CliParser:
     be.add_argument("what", nargs="?", choices=("model", "data"), default="model")
     be.add_argument("--root", type=Path, help="Human3.6M folder (bench data: time to prepare training windows)")
     be.add_argument("--presets", nargs="+", default=["tiny", "light", "base"])
+    be.add_argument("--checkpoints", nargs="+", default=[],
+                    help="also time these checkpoints (files or shipped names, e.g. h36m-forecast)")
     be.add_argument("--repeats", type=int, default=50)
     be.add_argument("--json", type=Path, help="write the results here")
     return parser
@@ -118,7 +120,8 @@ def _cmd_train(args) -> None:
 def _cmd_bench(args) -> None:
     from unimask import bench
 
-    result = bench.bench_data(args.root) if args.what == "data" else bench.bench_models(args.presets, args.repeats)
+    result = bench.bench_data(args.root) if args.what == "data" else bench.bench_models(
+        args.presets, args.repeats, checkpoints=args.checkpoints)
     print(json.dumps(result, indent=2))
     if args.json:
         write_json_atomic(args.json, result)
