@@ -29,7 +29,9 @@ def test_same_seed_same_loop():
 
 
 def test_unknown_predictor_is_a_clear_error():
-    with pytest.raises(FileNotFoundError, match="zero-velocity, constant-velocity"):
+    with pytest.raises(FileNotFoundError, match="'clairvoyant'; expected one of zero-velocity, constant-velocity, a"):
+        ClosedLoop(LoopConfig(predictor="clairvoyant"))
+    with pytest.raises(ValueError, match="'oracle' is not a streaming predictor"):
         ClosedLoop(LoopConfig(predictor="oracle"))
 
 
@@ -41,4 +43,4 @@ def test_sim_cli_errors_and_human_export(tmp_path, capsys):
     assert main(["human", "--out", str(out)]) == 0
     assert "<mujoco" in out.read_text()
     assert main(["bench", "--predictor", "oracle", "--steps", "1"]) == 2
-    assert "unknown predictor" in capsys.readouterr().err
+    assert "not a streaming predictor" in capsys.readouterr().err  # bench times a predictor; the oracle is none

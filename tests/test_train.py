@@ -67,6 +67,7 @@ def test_checkpoint_records_its_provenance_and_refuses_mismatches(tmp_path):
     model, meta = load_checkpoint(tmp_path / "best.pt")
     assert meta["frame"] == "world" and meta["window"] == 15 and meta["t_obs"] == 5
     assert meta["data"]["dataset"] == "synthetic" and meta["code_version"]
+    assert meta["data"]["synthetic_handovers"] == 0  # every data option that shapes the windows is recorded
     assert "[optim]" in meta["train_config_toml"]
     with pytest.raises(CheckpointError, match="'world' frame.*'benchmark'"):
         load_checkpoint(tmp_path / "best.pt", frame="benchmark")

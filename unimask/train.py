@@ -376,6 +376,7 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
                 if cfg.data.dataset == "h36m" else {"train_subjects": "built-in synthetic motions"})
     data_desc = {"dataset": cfg.data.dataset, **subjects, "frame": cfg.data.frame,
                  "synthetic_fraction": cfg.data.synthetic_fraction,
+                 "synthetic_handovers": cfg.data.synthetic_handovers,
                  "train_windows": int(sum(len(s.starts) for s in sources if s is not None))}
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)

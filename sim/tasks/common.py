@@ -119,10 +119,13 @@ def make_predictor(name: str, skeleton: Skeleton, t_obs: int = 10, t_pred: int =
     """A streaming predictor by name: a baseline, a shipped checkpoint or a checkpoint file."""
     if name in BASELINES:
         return StreamingPredictor.baseline(name, skeleton.num_predicted, t_obs, t_pred)
+    if name == ORACLE:
+        raise ValueError(f"{ORACLE!r} is not a streaming predictor: it reads the true motion of a replay, so build "
+                         "it with make_perceiver(..., replay=...)")
     try:
         return StreamingPredictor.from_checkpoint(name, skeleton=skeleton)
     except FileNotFoundError:
-        raise FileNotFoundError(f"unknown predictor {name!r}; expected one of {', '.join(PREDICTOR_NAMES)}, a shipped "
+        raise FileNotFoundError(f"unknown predictor {name!r}; expected one of {', '.join(BASELINES)}, a shipped "
                                 f"checkpoint ({', '.join(shipped_checkpoints()) or 'none yet'}) or a file") from None
 
 
