@@ -21,25 +21,23 @@ def tiny_config(tmp_path, **changes):
     return dataclasses.replace(cfg, out=str(tmp_path), **changes)
 
 
-def test_strict_config_errors_name_file_and_key(tmp_path):
+@pytest.mark.parametrize("text, message", [
+    ('name = "x"\n[optim]\nstepz = 3\n', r"bad.toml.*optim.stepz.*allowed keys"),
+    ('[optim]\nsteps = "many"\n', r"optim.steps.*integer"),
+    ('preset = "huge"\n', "tiny"),
+    ('[optim]\nvelocity_weight = -1.0\n', r"bad.toml.*velocity_weight must be >= 0"),
+    ('[model]\ntemporal_mlp_input = "signal"\n', r"bad.toml.*temporal_mlp_input must be one of delta, motion"),
+])
+def test_strict_config_errors_name_file_and_key(tmp_path, text, message):
     bad = tmp_path / "bad.toml"
-    bad.write_text('name = "x"\n[optim]\nstepz = 3\n')
-    with pytest.raises(ConfigError, match=r"bad.toml.*optim.stepz.*allowed keys"):
+    bad.write_text(text)
+    with pytest.raises(ConfigError, match=message):
         load_train_config(bad)
-    bad.write_text('[optim]\nsteps = "many"\n')
-    with pytest.raises(ConfigError, match=r"optim.steps.*integer"):
-        load_train_config(bad)
-    bad.write_text('preset = "huge"\n')
-    with pytest.raises(ConfigError, match="tiny"):
-        load_train_config(bad)
+
+
+def test_missing_config_is_a_clear_error(tmp_path):
     with pytest.raises(ConfigError, match="no such config"):
         load_train_config(tmp_path / "absent.toml")
-    bad.write_text('[optim]\nvelocity_weight = -1.0\n')
-    with pytest.raises(ConfigError, match=r"bad.toml.*velocity_weight must be >= 0"):
-        load_train_config(bad)
-    bad.write_text('[model]\ntemporal_mlp_input = "signal"\n')
-    with pytest.raises(ConfigError, match=r"bad.toml.*temporal_mlp_input must be one of delta, motion"):
-        load_train_config(bad)
 
 
 def test_resolved_config_round_trips(tmp_path):

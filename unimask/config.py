@@ -110,12 +110,9 @@ class ModelConfig:
             raise ValueError(f"mlp_ratio must be > 0, got {self.mlp_ratio}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
-        if self.temporal_mlp_input not in TEMPORAL_MLP_INPUTS:
-            raise ValueError(f"temporal_mlp_input must be one of {', '.join(TEMPORAL_MLP_INPUTS)}, "
-                             f"got {self.temporal_mlp_input!r}")
-        if self.temporal_mlp_spatial not in TEMPORAL_MLP_SPATIAL:
-            raise ValueError(f"temporal_mlp_spatial must be one of {', '.join(TEMPORAL_MLP_SPATIAL)}, "
-                             f"got {self.temporal_mlp_spatial!r}")
+        for name, choices in (("temporal_mlp_input", TEMPORAL_MLP_INPUTS), ("temporal_mlp_spatial", TEMPORAL_MLP_SPATIAL)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f"{name} must be one of {', '.join(choices)}, got {getattr(self, name)!r}")
         if self.partition not in PARTITIONS:
             raise ValueError(f"partition must be one of {', '.join(PARTITIONS)}, got {self.partition!r}")
         if self.causal and self.use_dct:

@@ -98,7 +98,10 @@ class PerFrameLinear(nn.Module):
 
 
 def _spatial_mixer(kind: str, frames: int, features: int) -> nn.Module:
-    return nn.Linear(features, features) if kind == "shared" else PerFrameLinear(frames, features)
+    """The joint mixing of one Temporal-MLP block: none (identity, no parameters), shared or per frame."""
+    mixers = {"none": nn.Identity, "shared": lambda: nn.Linear(features, features),
+              "per_frame": lambda: PerFrameLinear(frames, features)}
+    return mixers[kind]()
 
 
 class TemporalMLP(nn.Module):
@@ -115,8 +118,7 @@ class TemporalMLP(nn.Module):
                  normalise: bool = True) -> None:
         super().__init__()
         self.mix = nn.ModuleList(nn.Linear(frames, frames) for _ in range(depth))
-        self.spatial = nn.ModuleList(_spatial_mixer(spatial, frames, features) for _ in range(depth)) \
-            if spatial != "none" else None
+        self.spatial = nn.ModuleList(_spatial_mixer(spatial, frames, features) for _ in range(depth))
         self.norm = nn.ModuleList(nn.LayerNorm(features) if normalise else Gain(features) for _ in range(depth))
         for norm in self.norm:
             nn.init.zeros_(norm.weight)
@@ -124,12 +126,10 @@ class TemporalMLP(nn.Module):
 
     def forward(self, y: torch.Tensor) -> torch.Tensor:
         """(B, T, F) → (B, T, F)."""
-        for i, (mix, norm) in enumerate(zip(self.mix, self.norm)):
+        for mix, spatial, norm in zip(self.mix, self.spatial, self.norm):
             weight = mix.weight if self.time_mask is None else mix.weight * self.time_mask
             z = torch.einsum("st,btf->bsf", weight, y) + mix.bias.view(1, -1, 1)
-            if self.spatial is not None:
-                z = self.spatial[i](z)
-            y = y + norm(z)
+            y = y + norm(spatial(z))
         return y
 
 
