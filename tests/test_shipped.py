@@ -1,11 +1,15 @@
 """The checkpoints shipped in assets/checkpoints: loadable, self-describing, and better than a baseline."""
 
+import dataclasses
+from pathlib import Path
+
 import pytest
 import torch
 
 from unimask.baselines import ZeroVelocity
 from unimask.evaluate import EvalSpec, evaluate, load_test_sequences
 from unimask.online import SHIPPED_DIR, load_predictor, shipped_checkpoints
+from unimask.train import load_train_config
 
 SHIPPED = shipped_checkpoints()
 
@@ -40,3 +44,15 @@ def test_h36m_world_beats_zero_velocity_in_the_world_frame_and_keeps_idle_still(
     zv, ours = result["rows"]["zero-velocity"], result["rows"]["model"]
     assert ours["average"][3] < 0.5 * zv["average"][3]  # 400 ms
     assert ours["per_action"]["idle"][0] < 2.0  # co-trained on the built-in motions: a still pose stays still
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_checkpoint_names_a_repo_config_with_its_architecture(name):
+    """The recorded command must stay runnable: its config is in configs/ and builds the same model."""
+    state = torch.load(SHIPPED_DIR / f"{name}.pt", weights_only=True)
+    config_path = Path(__file__).resolve().parents[1] / state["train_command"].split()[2]
+    assert config_path.is_file(), f"{name} was trained by {state['train_command']!r}, but {config_path} is gone"
+    cfg = load_train_config(config_path)
+    # A checkpoint older than a model option records no value for it; the option's default applies.
+    assert dataclasses.replace(cfg.model, **state["model_config"]) == cfg.model
+    assert cfg.optim.steps >= state["step"]
