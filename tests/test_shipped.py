@@ -1,12 +1,12 @@
 """The checkpoints shipped in assets/checkpoints: loadable, self-describing, and better than a baseline."""
 
-import dataclasses
 from pathlib import Path
 
 import pytest
 import torch
 
 from unimask.baselines import ZeroVelocity
+from unimask.config import ModelConfig
 from unimask.evaluate import EvalSpec, evaluate, load_test_sequences
 from unimask.online import SHIPPED_DIR, load_predictor, shipped_checkpoints
 from unimask.train import load_train_config
@@ -53,6 +53,6 @@ def test_shipped_checkpoint_names_a_repo_config_with_its_architecture(name):
     config_path = Path(__file__).resolve().parents[1] / state["train_command"].split()[2]
     assert config_path.is_file(), f"{name} was trained by {state['train_command']!r}, but {config_path} is gone"
     cfg = load_train_config(config_path)
-    # A checkpoint older than a model option records no value for it; the option's default applies.
-    assert dataclasses.replace(cfg.model, **state["model_config"]) == cfg.model
+    # Built as load_checkpoint builds it: an option newer than the checkpoint takes its default.
+    assert ModelConfig(**state["model_config"]) == cfg.model
     assert cfg.optim.steps >= state["step"]
