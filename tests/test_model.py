@@ -6,7 +6,7 @@ import torch
 
 from unimask.config import PRESETS, ConfigError, ModelConfig, load_dataclass, load_toml, preset
 from unimask.masks import completion_mask, forecast_mask
-from unimask.model import UniMaskM, dct_matrix
+from unimask.model import UniMaskM, dct_matrix, frames_to_visible
 from unimask.skeleton import PARTITIONS, cmu_skeleton, h36m_skeleton
 
 SKELETON = h36m_skeleton(22)
@@ -166,6 +166,29 @@ def test_velocity_loss_scores_the_step_from_the_observation():
     # With loss_on="all" every difference counts, frame 1's included (both frames visible there: 0).
     torch.testing.assert_close(UniMaskM.loss(pred, target, visible, "all", velocity_weight=3.0),
                                torch.tensor(0.5 + 3.0 * 0.5 / 3))
+
+
+def test_frames_to_visible_counts_to_the_nearest_visible_frame():
+    visible = torch.zeros(1, 7, 3, dtype=torch.bool)
+    visible[0, :2, 0] = True  # joint 0: a forecast after two observed frames
+    visible[0, [0, 5], 1] = True  # joint 1: a gap between frames 0 and 5, and one frame after the last
+    assert frames_to_visible(visible)[0, :, 0].tolist() == [0, 0, 1, 2, 3, 4, 5]
+    assert frames_to_visible(visible)[0, :, 1].tolist() == [0, 1, 2, 2, 1, 0, 1]
+    assert frames_to_visible(visible)[0, :, 2].tolist() == [7] * 7  # never visible: the window length
+
+
+def test_horizon_power_weights_the_near_horizon_more():
+    target = torch.zeros(1, 4, 1, 3)
+    visible = torch.tensor([[[True], [True], [False], [False]]])  # hidden frames 2, 3 at 1 and 2 frames
+    near, far = target.clone(), target.clone()
+    near[0, 2, 0, 0] = 1.0  # an error of 1 at the first forecast frame only
+    far[0, 3, 0, 0] = 1.0  # ... at the second only
+    for pred in (near, far):
+        torch.testing.assert_close(UniMaskM.loss(pred, target, visible), torch.tensor(0.5))
+    # Weights 1^-1 and 2^-1: the weighted mean is 1 / 1.5 for the near error, 0.5 / 1.5 for the far one.
+    torch.testing.assert_close(UniMaskM.loss(near, target, visible, horizon_power=1.0), torch.tensor(2 / 3))
+    torch.testing.assert_close(UniMaskM.loss(far, target, visible, horizon_power=1.0), torch.tensor(1 / 3))
+    assert UniMaskM.loss(target, target, torch.ones_like(visible), horizon_power=1.0).item() == 0.0
 
 
 def test_loss_on_hidden_and_all():

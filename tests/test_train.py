@@ -26,6 +26,8 @@ def tiny_config(tmp_path, **changes):
     ('[optim]\nsteps = "many"\n', r"optim.steps.*integer"),
     ('preset = "huge"\n', "tiny"),
     ('[optim]\nvelocity_weight = -1.0\n', r"bad.toml.*velocity_weight must be >= 0"),
+    ('[optim]\nema_decay = 1.0\n', r"bad.toml.*ema_decay must be in \[0, 1\)"),
+    ('[optim]\nhorizon_power = -0.5\n', r"bad.toml.*horizon_power must be in 0 .. 3"),
     ('[model]\ntemporal_mlp_input = "signal"\n', r"bad.toml.*temporal_mlp_input must be one of delta, motion"),
 ])
 def test_strict_config_errors_name_file_and_key(tmp_path, text, message):
@@ -58,6 +60,23 @@ def test_training_is_deterministic_and_resume_matches_uninterrupted(tmp_path):
     b = torch.load(tmp_path / "part" / "last.pt", weights_only=True)["model"]
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert (tmp_path / "full" / "config.toml").is_file() and (tmp_path / "full" / "best.pt").is_file()
+
+
+def test_moving_average_is_saved_and_resumes_like_an_uninterrupted_run(tmp_path):
+    def averaged(name):
+        cfg = tiny_config(tmp_path / name)
+        return dataclasses.replace(cfg, optim=dataclasses.replace(cfg.optim, ema_decay=0.5, horizon_power=0.5))
+
+    train(averaged("full"), progress=False)
+    train(averaged("part"), progress=False, until=4)
+    train(averaged("part"), progress=False, resume=True)
+    full = torch.load(tmp_path / "full" / "last.pt", weights_only=True)
+    part = torch.load(tmp_path / "part" / "last.pt", weights_only=True)
+    for key in ("model", "trained"):
+        assert all(torch.equal(full[key][k], part[key][k]) for k in full[key])
+    weights = [k for k in full["model"] if not k.startswith("data_")]
+    assert any(not torch.equal(full["model"][k], full["trained"][k]) for k in weights)  # "model" is the average
+    load_checkpoint(tmp_path / "full" / "best.pt")  # the averaged weights load as any checkpoint does
 
 
 def test_checkpoint_records_its_provenance_and_refuses_mismatches(tmp_path):

@@ -180,13 +180,27 @@ def _transformer(cfg: ModelConfig, depth: int) -> Transformer | None:
     return Transformer(cfg, depth) if depth else None
 
 
-def _mean_error(pred: torch.Tensor, target: torch.Tensor, where: torch.Tensor | None) -> torch.Tensor:
-    """Mean L2 error over the last axis, over all entries or those where ``where`` (B, T, J) is True."""
+def _mean_error(pred: torch.Tensor, target: torch.Tensor, where: torch.Tensor | None,
+                weight: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean L2 error over the last axis, over all entries or those where ``where`` (B, T, J) is True;
+    with ``weight`` (B, T, J), the weighted mean."""
     err = torch.linalg.vector_norm(pred - target, dim=-1)  # (B, T, J)
-    if where is None:
-        return err.mean()
-    total = torch.where(where, err, torch.zeros((), dtype=err.dtype, device=err.device)).sum()
-    return total / where.sum().clamp(min=1)
+    if weight is None:
+        weight = torch.ones_like(err)
+    if where is not None:
+        weight = torch.where(where, weight, torch.zeros((), dtype=err.dtype, device=err.device))
+    return (weight * err).sum() / weight.sum().clamp(min=1e-12)
+
+
+def frames_to_visible(visible: torch.Tensor) -> torch.Tensor:
+    """For each entry of ``visible`` (B, T, J), the number of frames to the nearest visible frame of the same
+    joint (0 where visible; T for a joint never visible): how far a forecast or gap fill reaches."""
+    B, T, J = visible.shape
+    frame = torch.arange(T, device=visible.device).view(1, T, 1).expand(B, T, J)
+    far = torch.full_like(frame, 2 * T)
+    last = torch.where(visible, frame, -far).cummax(dim=1).values  # latest visible frame at or before t
+    after = torch.where(visible, frame, far).flip(1).cummin(dim=1).values.flip(1)  # earliest at or after t
+    return torch.minimum(frame - last, after - frame).clamp(max=T)
 
 
 class UniMaskM(nn.Module):
@@ -378,7 +392,7 @@ class UniMaskM(nn.Module):
     @staticmethod
     def loss(
         pred: torch.Tensor, target: torch.Tensor, visible: torch.Tensor, loss_on: Literal["hidden", "all"] = "hidden",
-        velocity_weight: float = 0.0,
+        velocity_weight: float = 0.0, horizon_power: float = 0.0,
     ) -> torch.Tensor:
         """Mean per-joint L2 error (MPJPE-style, input units) on the hidden entries, or on all entries.
 
@@ -390,17 +404,25 @@ class UniMaskM(nn.Module):
             loss_on: "hidden" (0 when nothing is hidden) or "all".
             velocity_weight: weight of siMLPe's velocity term, the same error on frame-to-frame differences;
                 visible entries count as given, so a forecast's first step is scored from the observation.
+            horizon_power: weight each entry by d^-horizon_power, d the frames to the joint's nearest visible
+                frame (``frames_to_visible``, at least 1): the near horizons, whose errors are small, count
+                more than the far ones. 0 = a plain mean.
 
         Returns:
             Scalar loss.
         """
         if loss_on not in ("hidden", "all"):
             raise ValueError(f"loss_on must be 'hidden' or 'all', got {loss_on!r}")
-        loss = _mean_error(pred, target, None if loss_on == "all" else ~visible)
+        weight = None
+        if horizon_power:
+            reach = frames_to_visible(visible).clamp(min=1).to(pred.dtype)
+            weight = reach.pow(-horizon_power)
+        loss = _mean_error(pred, target, None if loss_on == "all" else ~visible, weight)
         if velocity_weight:
             given = torch.where(visible.unsqueeze(-1), target, pred)
             hidden = None if loss_on == "all" else ~visible[:, 1:]
-            loss = loss + velocity_weight * _mean_error(given.diff(dim=1), target.diff(dim=1), hidden)
+            step_weight = None if weight is None else weight[:, 1:]
+            loss = loss + velocity_weight * _mean_error(given.diff(dim=1), target.diff(dim=1), hidden, step_weight)
         return loss
 
     def _network_input(self, x_fill: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:

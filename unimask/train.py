@@ -84,7 +84,9 @@ class DataConfig:
 @dataclass(frozen=True)
 class OptimConfig:
     """Optimisation: AdamW, linear warm-up then cosine decay to ``final_lr_ratio`` × lr; the loss is MPJPE on
-    ``loss_on`` entries plus ``velocity_weight`` × the same error on frame-to-frame differences."""
+    ``loss_on`` entries plus ``velocity_weight`` × the same error on frame-to-frame differences, each entry
+    weighted by (frames to the nearest visible one)^-``horizon_power``. With ``ema_decay`` > 0, validation and
+    the saved weights are an exponential moving average of the trained ones."""
 
     steps: int = 20000
     batch_size: int = 128
@@ -95,8 +97,14 @@ class OptimConfig:
     grad_clip: float = 1.0
     loss_on: str = "all"
     velocity_weight: float = 0.0
+    horizon_power: float = 0.0
+    ema_decay: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0 <= self.horizon_power <= 3:
+            raise ValueError(f"horizon_power must be in 0 .. 3, got {self.horizon_power}")
+        if not 0 <= self.ema_decay < 1:
+            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.velocity_weight < 0:
             raise ValueError(f"velocity_weight must be >= 0, got {self.velocity_weight}")
         if self.steps < 1 or self.batch_size < 1:
@@ -361,13 +369,16 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
     model.set_normalisation(*normalisation_stats(sources, cfg, skeleton))  # of this run's data and frame
     model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+    ema = _moving_average(model, cfg.optim.ema_decay)
     history: dict[str, list] = {"step": [], "loss_mm": [], "lr": [], "val_step": [], "val_mpjpe_mm": []}
     start, best = 0, float("inf")
     if resume:
         state = torch.load(out / "last.pt", map_location=device, weights_only=True)
-        model.load_state_dict(state["model"])
+        model.load_state_dict(state.get("trained", state["model"]))
         opt.load_state_dict(state["optimizer"])
         start, best, history = state["step"], state["best_val"], state["history"]
+        if ema is not None:
+            ema.load_state_dict(state["ema"])
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if "cuda" in device else None)
@@ -396,13 +407,16 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
         x, visible = x.to(device), visible.to(device)
         with autocast:
             pred = net(x, visible)  # through the DDP wrapper, so gradients are all-reduced
-        loss = UniMaskM.loss(pred.float(), x, visible, cfg.optim.loss_on, cfg.optim.velocity_weight)
+        loss = UniMaskM.loss(pred.float(), x, visible, cfg.optim.loss_on, cfg.optim.velocity_weight,
+                             cfg.optim.horizon_power)
         if not math.isfinite(loss.item()):
             raise TrainingStopped(f"non-finite loss ({loss.item()}) at step {step}; lower optim.lr or check the data")
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
         opt.step()
+        if ema is not None:
+            ema.update_parameters(model)
         windows_done += per_rank * world
         if step % cfg.log_every == 0 or step == cfg.optim.steps - 1:
             history["step"].append(step)
@@ -412,7 +426,8 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
             bar.set_postfix(loss_mm=f"{loss.item() * 1000:.1f}", lr=f"{lr:.2e}", win_s=f"{rate:.0f}")
         last_step = step == stop - 1
         if rank == 0 and ((step + 1) % cfg.val_every == 0 or last_step):
-            errors = validate(model, val.to(device), cfg.masks.t_obs, cfg.data.t_pred)
+            scored = model if ema is None else ema.module  # the weights that are saved
+            errors = validate(scored, val.to(device), cfg.masks.t_obs, cfg.data.t_pred)
             score = float(errors.mean())
             history["val_step"].append(step + 1)
             history["val_mpjpe_mm"].append(errors.round(2).tolist())
@@ -420,9 +435,11 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
                     "hardware": _hardware(device, world), "history": history}
             if score < best:
                 best = score
-                save_checkpoint(out / "best.pt", checkpoint_payload(model, cfg, skeleton, meta))
-            save_checkpoint(out / "last.pt", {**checkpoint_payload(model, cfg, skeleton, meta),
-                                              "optimizer": opt.state_dict(), "best_val": best})
+                save_checkpoint(out / "best.pt", checkpoint_payload(scored, cfg, skeleton, meta))
+            resume_state = {"optimizer": opt.state_dict(), "best_val": best}
+            if ema is not None:  # "model" holds the average; resuming needs the trained weights too
+                resume_state.update(ema=ema.state_dict(), trained=model.state_dict())
+            save_checkpoint(out / "last.pt", {**checkpoint_payload(scored, cfg, skeleton, meta), **resume_state})
             bar.write(f"step {step + 1}: val MPJPE [mm] {np.round(errors, 1).tolist()} (best mean {best:.1f})")
         if world > 1:
             dist.barrier()
@@ -430,6 +447,15 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
     if world > 1:
         dist.destroy_process_group()
     return {"best_val_mean_mm": best, "history": history, "wall_s": wall, "out": str(out)}
+
+
+def _moving_average(model: UniMaskM, decay: float) -> torch.optim.swa_utils.AveragedModel | None:
+    """An exponential moving average of ``model``'s weights (None when ``decay`` is 0); its buffers (the
+    normalisation) follow the model's."""
+    if not decay:
+        return None
+    swa = torch.optim.swa_utils
+    return swa.AveragedModel(model, multi_avg_fn=swa.get_ema_multi_avg_fn(decay), use_buffers=True)
 
 
 def _load_initial_weights(model: UniMaskM, init: str) -> None:
