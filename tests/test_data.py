@@ -30,6 +30,21 @@ def test_h36m_world_trajectory_walks_somewhere(h36m_root):
         assert np.allclose(np.linalg.norm(p[:, 3] - p[:, 2], axis=-1), 0.454206447, atol=1e-6)
 
 
+def test_h36m_other_phase_holds_the_frames_in_between(h36m_root):
+    path = h36m_root / "S5" / "walking_1.txt"
+    even, odd = (h36m.load_sequence(path, frame="world", phase=p).positions for p in (0, 1))
+    assert odd.shape == even.shape  # 3000 recorded frames: 1500 in each phase
+    midpoint = 0.5 * (even[:-1] + even[1:])
+    step = np.linalg.norm(even[1:] - even[:-1], axis=-1).mean()
+    assert np.linalg.norm(odd[:-1] - midpoint, axis=-1).mean() < 0.2 * step  # half-way along each step
+    with pytest.raises(ValueError, match="phase must be in 0 .. 1, got 2"):
+        h36m.load_sequence(path, phase=2)
+    with pytest.warns(UserWarning):
+        both = h36m.load_split(h36m_root, "test", actions=("walking",), phases=(0, 1))
+    assert [s.subaction for s in both] == [1, 1]
+    assert np.array_equal(both[1].positions, h36m.load_sequence(path, phase=1).positions)
+
+
 def test_h36m_split_warns_about_missing_takes(h36m_root):
     with pytest.warns(UserWarning) as record:
         seqs = h36m.load_split(h36m_root, "test", actions=("walking", "greeting"))

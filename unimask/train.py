@@ -55,6 +55,8 @@ class DataConfig:
         synthetic_handovers: extra short reach-and-handover takes among the synthetic motions (more reach
             onsets to learn from; see ``unimask.data.synthetic.handover_sequences``).
         random_yaw: rotate world-frame windows about the vertical by a random angle (augmentation).
+        every_phase: also train on Human3.6M's other 25 Hz phase, the recorded frames between the protocol's
+            (1, 3, 5, ...): twice the windows of the same motions (validation and tests keep phase 0).
         val_windows_per_take: protocol windows per S11 take for validation.
     """
 
@@ -66,6 +68,7 @@ class DataConfig:
     synthetic_fraction: float = 0.0
     synthetic_handovers: int = 0
     random_yaw: bool = True
+    every_phase: bool = False
     val_windows_per_take: int = 32
 
     def __post_init__(self) -> None:
@@ -208,7 +211,8 @@ def load_sources(cfg: TrainConfig, skeleton: Skeleton) -> tuple[WindowSource | N
     if cfg.data.dataset == "h36m":
         if not cfg.data.root:
             raise ConfigError("data.root is empty: pass --root DIR or set data.root to the Human3.6M folder")
-        train_seqs = h36m.load_split(cfg.data.root, "train", frame=frame)
+        phases = (0, 1) if cfg.data.every_phase else (0,)
+        train_seqs = h36m.load_split(cfg.data.root, "train", frame=frame, phases=phases)
         dataset = WindowSource.from_sequences(train_seqs, skeleton, cfg.window, cfg.data.stride)
     synthetic = None
     if cfg.data.dataset == "synthetic" or cfg.data.synthetic_fraction > 0:

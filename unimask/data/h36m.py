@@ -27,12 +27,15 @@ RECORDED_FPS = 50.0
 VALUES_PER_ROW = 99
 
 
-def load_sequence(path: str | Path, *, sample_rate: int = 2, frame: Frame = "benchmark") -> Sequence:
-    """One file as positions [m] of the 32 joints, downsampled by ``sample_rate`` (2: 50 → 25 Hz)."""
+def load_sequence(path: str | Path, *, sample_rate: int = 2, frame: Frame = "benchmark", phase: int = 0) -> Sequence:
+    """One file as positions [m] of the 32 joints, downsampled by ``sample_rate`` (2: 50 → 25 Hz) from
+    recorded frame ``phase`` on (the protocols use phase 0; phase 1 gives the frames in between)."""
     path = Path(path)
+    if not 0 <= phase < sample_rate:
+        raise ValueError(f"phase must be in 0 .. {sample_rate - 1}, got {phase}")
     rows = read_expmap_file(path, VALUES_PER_ROW)
     # Integrate the root at the recorded rate, then downsample, so the world trajectory is exact.
-    positions = expmap_to_positions(rows, h36m_skeleton(32), frame)[::sample_rate]
+    positions = expmap_to_positions(rows, h36m_skeleton(32), frame)[phase::sample_rate]
     action, _, sub = path.stem.rpartition("_")
     return Sequence(path.parent.name, action, int(sub), positions, RECORDED_FPS / sample_rate, frame, path)
 
@@ -44,8 +47,10 @@ def load_split(
     actions: tuple[str, ...] | None = None,
     sample_rate: int = 2,
     frame: Frame = "benchmark",
+    phases: tuple[int, ...] = (0,),
 ) -> list[Sequence]:
-    """All takes of a split's subjects; missing takes are warned about by name.
+    """All takes of a split's subjects (each downsampling phase of each, see ``load_sequence``); missing
+    takes are warned about by name.
 
     Raises:
         DataError: the folder does not exist or holds none of the split's files.
@@ -60,7 +65,7 @@ def load_split(
             for sub in SUBACTIONS:
                 path = root / subject / f"{action}_{sub}.txt"
                 if path.is_file():
-                    sequences.append(load_sequence(path, sample_rate=sample_rate, frame=frame))
+                    sequences += [load_sequence(path, sample_rate=sample_rate, frame=frame, phase=p) for p in phases]
                 else:
                     warn_missing(path, f"take {subject}/{action}_{sub}")
     if not sequences:
