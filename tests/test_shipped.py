@@ -22,8 +22,11 @@ def test_shipped_checkpoint_is_small_and_self_describing(name):
     for key in ("model_config", "train_config_toml", "skeleton", "frame", "fps", "t_obs", "t_pred", "data",
                 "train_command", "code_version", "hardware"):
         assert key in state, key
-    assert state["train_command"].startswith("unimask train configs/")
     assert "optimizer" not in state
+    for member in _trained_parts(state):
+        assert member["train_command"].startswith("unimask train configs/")
+    if "members" in state:  # an ensemble: rebuilt from its members' runs by the recorded command
+        assert state["train_command"].startswith("unimask ensemble runs/")
 
 
 @pytest.mark.skipif("h36m-forecast" not in SHIPPED, reason="h36m-forecast is not shipped")
@@ -50,9 +53,15 @@ def test_h36m_world_beats_zero_velocity_in_the_world_frame_and_keeps_idle_still(
 def test_shipped_checkpoint_names_a_repo_config_with_its_architecture(name):
     """The recorded command must stay runnable: its config is in configs/ and builds the same model."""
     state = torch.load(SHIPPED_DIR / f"{name}.pt", weights_only=True)
-    config_path = Path(__file__).resolve().parents[1] / state["train_command"].split()[2]
-    assert config_path.is_file(), f"{name} was trained by {state['train_command']!r}, but {config_path} is gone"
-    cfg = load_train_config(config_path)
-    # Built as load_checkpoint builds it: an option newer than the checkpoint takes its default.
-    assert ModelConfig(**state["model_config"]) == cfg.model
-    assert cfg.optim.steps >= state["step"]
+    for member in _trained_parts(state):
+        config_path = Path(__file__).resolve().parents[1] / member["train_command"].split()[2]
+        assert config_path.is_file(), f"{name} was trained by {member['train_command']!r}, but {config_path} is gone"
+        cfg = load_train_config(config_path)
+        # Built as load_checkpoint builds it: an option newer than the checkpoint takes its default.
+        assert ModelConfig(**member["model_config"]) == cfg.model
+        assert cfg.optim.steps >= member["step"]
+
+
+def _trained_parts(state: dict) -> list[dict]:
+    """The trained runs a checkpoint holds: itself, or an ensemble's members."""
+    return state.get("member_info", [state])

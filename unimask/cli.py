@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import warnings
 from pathlib import Path
@@ -64,6 +65,10 @@ def build_parser() -> CliParser:
     tr.add_argument("--root", type=Path, help="dataset folder (overrides the config's data.root)")
     tr.add_argument("--steps", type=int, help="override the number of optimisation steps")
     tr.add_argument("--until", type=int, help="stop after this step (resume later with --resume)")
+
+    en = sub.add_parser("ensemble", help="combine checkpoints of one architecture into one that averages them")
+    en.add_argument("checkpoints", nargs="+", help="two or more checkpoint files (e.g. runs/NAME/best.pt)")
+    en.add_argument("--out", type=Path, required=True, help="ensemble checkpoint to write")
 
     cu = sub.add_parser("curves", help="plot a checkpoint's training curves as PNG")
     cu.add_argument("checkpoint", type=Path)
@@ -127,13 +132,21 @@ def _cmd_bench(args) -> None:
         write_json_atomic(args.json, result)
 
 
+def _cmd_ensemble(args) -> None:
+    from unimask.ensemble import build_ensemble
+
+    command = shlex.join(["unimask", "ensemble", *args.checkpoints, "--out", str(args.out)])
+    print(f"wrote {build_ensemble(args.checkpoints, args.out, command)}")
+
+
 def _cmd_curves(args) -> None:
     from unimask.plots import plot_training_curves
 
     print(f"wrote {plot_training_curves(args.checkpoint, args.out)}")
 
 
-COMMANDS = {"eval": _cmd_eval, "train": _cmd_train, "bench": _cmd_bench, "curves": _cmd_curves}
+COMMANDS = {"eval": _cmd_eval, "train": _cmd_train, "ensemble": _cmd_ensemble, "bench": _cmd_bench,
+            "curves": _cmd_curves}
 
 
 def run_cli(prog: str, commands: dict, parser: argparse.ArgumentParser, argv: list[str] | None) -> int:

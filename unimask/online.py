@@ -17,6 +17,7 @@ import torch
 
 from unimask.baselines import Predictor
 from unimask.config import ModelConfig
+from unimask.ensemble import Ensemble
 from unimask.model import UniMaskM
 from unimask.skeleton import Skeleton
 
@@ -24,7 +25,7 @@ __all__ = ["CheckpointError", "SHIPPED_DIR", "shipped_checkpoints", "resolve_che
            "ModelPredictor", "load_predictor", "Prediction", "StreamingPredictor"]
 
 SHIPPED_DIR = Path(__file__).resolve().parents[1] / "assets" / "checkpoints"
-_FORMAT = "unimask-checkpoint/1"
+CHECKPOINT_FORMAT = "unimask-checkpoint/1"
 
 
 class CheckpointError(ValueError):
@@ -47,8 +48,9 @@ def resolve_checkpoint(path_or_name: str | Path) -> Path:
 
 
 def load_checkpoint(path_or_name: str | Path, *, skeleton: Skeleton | None = None, frame: str | None = None,
-                    device: str = "cpu") -> tuple[UniMaskM, dict]:
-    """Build the model a checkpoint describes and load its weights.
+                    device: str = "cpu") -> tuple[UniMaskM | Ensemble, dict]:
+    """Build the model a checkpoint describes and load its weights (an :class:`Ensemble` for a checkpoint
+    written by ``unimask ensemble``).
 
     Args:
         path_or_name: checkpoint file or shipped name.
@@ -63,21 +65,25 @@ def load_checkpoint(path_or_name: str | Path, *, skeleton: Skeleton | None = Non
         state = torch.load(path, map_location=device, weights_only=True)
     except Exception as err:  # a truncated or foreign file: say which file
         raise CheckpointError(f"{path}: not a loadable checkpoint ({type(err).__name__}: {err})") from None
-    if not isinstance(state, dict) or state.get("format") != _FORMAT:
-        raise CheckpointError(f"{path}: not a unimask checkpoint (expected format {_FORMAT!r})")
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a unimask checkpoint (expected format {CHECKPOINT_FORMAT!r})")
     ckpt_skeleton = Skeleton.from_dict(state["skeleton"])
     if skeleton is not None and (diff := ckpt_skeleton.same_as(skeleton)):
         raise CheckpointError(f"{path}: checkpoint skeleton does not match the one in use: {diff}")
     if frame is not None and state["frame"] != frame:
         raise CheckpointError(f"{path}: checkpoint was trained in the {state['frame']!r} frame, "
                               f"but this use needs the {frame!r} frame")
-    model = UniMaskM(ModelConfig(**state["model_config"]), ckpt_skeleton)
-    try:
-        model.load_state_dict(state["model"])
-    except RuntimeError as err:
-        raise CheckpointError(f"{path}: weights do not fit the recorded model config: {err}") from None
+    config = ModelConfig(**state["model_config"])
+    weights = state["members"] if "members" in state else [state["model"]]
+    members = [UniMaskM(config, ckpt_skeleton) for _ in weights]
+    for member, member_weights in zip(members, weights):
+        try:
+            member.load_state_dict(member_weights)
+        except RuntimeError as err:
+            raise CheckpointError(f"{path}: weights do not fit the recorded model config: {err}") from None
+    model = Ensemble(members) if "members" in state else members[0]
     model.to(device).eval()
-    meta = {k: v for k, v in state.items() if k not in ("model", "optimizer")}
+    meta = {k: v for k, v in state.items() if k not in ("model", "members", "optimizer")}
     meta["path"] = str(path)
     meta["skeleton"] = ckpt_skeleton
     return model, meta
