@@ -1,7 +1,8 @@
 """Ensembles: the mean prediction of independently trained checkpoints of one architecture.
 
 Members trained from different seeds make different errors, so their mean is more accurate than any one
-of them (for the shipped forecasters, 2-4 % at every horizon) at the cost of one forward pass each. An
+of them (two seeds of the h36m-forecast recipes: 1-4 % at every S5 horizon, docs/results.md) at the cost
+of one forward pass each. An
 ensemble checkpoint holds every member's weights and provenance; ``load_checkpoint`` builds it like any
 other checkpoint, so predictors, the testbed, ``unimask eval`` and ``unimask bench`` take it unchanged.
 
