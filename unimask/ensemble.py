@@ -2,9 +2,9 @@
 
 Members trained from different seeds make different errors, so their mean is more accurate than any one
 of them (two seeds of the h36m-forecast recipes: 1-4 % at every S5 horizon, docs/results.md) at the cost
-of one forward pass each. An
-ensemble checkpoint holds every member's weights and provenance; ``load_checkpoint`` builds it like any
-other checkpoint, so predictors, the testbed, ``unimask eval`` and ``unimask bench`` take it unchanged.
+of one forward pass each. An ensemble checkpoint holds every member's weights and provenance;
+``load_checkpoint`` builds it like any other checkpoint, so predictors, the testbed, ``unimask eval`` and
+``unimask bench`` take it unchanged.
 
     unimask ensemble runs/h36m-forecast/best.pt runs/h36m-forecast-seed1/best.pt --out ensemble.pt
 """
