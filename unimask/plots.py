@@ -31,7 +31,7 @@ def plot_training_curves(checkpoint: str | Path, out_png: str | Path) -> Path:
         for horizon, series, color in zip(HORIZONS_MS, val, plt.rcParams["axes.prop_cycle"].by_key()["color"]):
             label = f"{horizon} ms" if member == 0 else None
             ax_val.plot(history["val_step"], series, marker="o", ms=3, ls=style, color=color, label=label)
-    ax_loss.set(xlabel="step", ylabel="training loss [mm]", title="loss (hidden entries, MPJPE)")
+    ax_loss.set(xlabel="step", ylabel="training loss [mm]", title="training loss (MPJPE, weighted as configured)")
     if len(histories) > 1:
         ax_loss.legend(fontsize=7)
     ax_val.set(xlabel="step", ylabel="validation MPJPE [mm]", title="S11 forecast")
