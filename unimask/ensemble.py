@@ -57,11 +57,11 @@ def ensemble_payload(paths: list[str | Path], command: str) -> dict:
         state = torch.load(path, map_location="cpu", weights_only=True)
         if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT or "model" not in state:
             raise CheckpointError(f"{path}: not a single-model unimask checkpoint (expected format {CHECKPOINT_FORMAT!r})")
-        for key in SHARED_KEYS:
-            if states and state[key] != states[0][1][key]:
-                raise CheckpointError(f"{path}: {key!r} differs from {states[0][0]}'s; members must share it")
         states.append((path, state))
-    first = states[0][1]
+    (first_path, first), *others = states
+    for path, state in others:
+        if key := next((k for k in SHARED_KEYS if state[k] != first[k]), None):
+            raise CheckpointError(f"{path}: {key!r} differs from {first_path}'s; members must share it")
     return {
         "format": CHECKPOINT_FORMAT,
         **{key: first[key] for key in SHARED_KEYS},

@@ -186,6 +186,8 @@ def _mean_error(pred: torch.Tensor, target: torch.Tensor, where: torch.Tensor | 
     with ``weight`` (B, T, J), the weighted mean."""
     err = torch.linalg.vector_norm(pred - target, dim=-1)  # (B, T, J)
     if weight is None:
+        if where is None:
+            return err.mean()
         weight = torch.ones_like(err)
     if where is not None:
         weight = torch.where(where, weight, torch.zeros((), dtype=err.dtype, device=err.device))

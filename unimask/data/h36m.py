@@ -30,14 +30,21 @@ VALUES_PER_ROW = 99
 def load_sequence(path: str | Path, *, sample_rate: int = 2, frame: Frame = "benchmark", phase: int = 0) -> Sequence:
     """One file as positions [m] of the 32 joints, downsampled by ``sample_rate`` (2: 50 → 25 Hz) from
     recorded frame ``phase`` on (the protocols use phase 0; phase 1 gives the frames in between)."""
+    return _load_phases(path, sample_rate, frame, (phase,))[0]
+
+
+def _load_phases(path: str | Path, sample_rate: int, frame: Frame, phases: tuple[int, ...]) -> list[Sequence]:
+    """One sequence per phase of one file, read and converted once."""
     path = Path(path)
-    if not 0 <= phase < sample_rate:
-        raise ValueError(f"phase must be in 0 .. {sample_rate - 1}, got {phase}")
+    for phase in phases:
+        if not 0 <= phase < sample_rate:
+            raise ValueError(f"phase must be in 0 .. {sample_rate - 1}, got {phase}")
     rows = read_expmap_file(path, VALUES_PER_ROW)
     # Integrate the root at the recorded rate, then downsample, so the world trajectory is exact.
-    positions = expmap_to_positions(rows, h36m_skeleton(32), frame)[phase::sample_rate]
+    positions = expmap_to_positions(rows, h36m_skeleton(32), frame)
     action, _, sub = path.stem.rpartition("_")
-    return Sequence(path.parent.name, action, int(sub), positions, RECORDED_FPS / sample_rate, frame, path)
+    return [Sequence(path.parent.name, action, int(sub), positions[p::sample_rate], RECORDED_FPS / sample_rate,
+                     frame, path) for p in phases]
 
 
 def load_split(
@@ -65,7 +72,7 @@ def load_split(
             for sub in SUBACTIONS:
                 path = root / subject / f"{action}_{sub}.txt"
                 if path.is_file():
-                    sequences += [load_sequence(path, sample_rate=sample_rate, frame=frame, phase=p) for p in phases]
+                    sequences += _load_phases(path, sample_rate, frame, phases)
                 else:
                     warn_missing(path, f"take {subject}/{action}_{sub}")
     if not sequences:
