@@ -46,7 +46,7 @@
       <default class="arm7_finger">
         <joint type="slide" damping="2.0" armature="0.01"/>
         <geom material="arm7_finger" condim="4" friction="1.5 0.01 0.001" solimp="0.95 0.99 0.001"/>
-        <position kp="400" forcerange="-30 30"/>
+        <position kp="3000" forcerange="-70 70"/>
       </default>
     </default>
   </default>

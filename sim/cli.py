@@ -1,4 +1,4 @@
-"""Command line: ``unimask-sim run | sweep | bench | human``.
+"""Command line: ``unimask-sim run | sweep | compare | bench | human``.
 
 Bad arguments and bad input exit with status 2 and one line on stderr (as ``unimask``).
 """
@@ -33,7 +33,13 @@ def build_parser() -> CliParser:
     sw.add_argument("--backend", choices=("process", "ray"), default="process",
                     help="run cells in local processes or as Ray tasks (pip install 'unimask-sim[ray]')")
     sw.add_argument("--data-root", type=Path)
+    sw.add_argument("--seeds", type=int, help="episodes per grid point (default: the scenario's sweep.seeds)")
     sw.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    co = sub.add_parser("compare", help="paired-by-seed differences of every predictor in a sweep against a baseline")
+    co.add_argument("sweep_dir", type=Path, help="a finished sweep's folder (with episodes.csv)")
+    co.add_argument("--baseline", required=True, help="the predictor the others are compared against")
+    co.add_argument("--metrics", nargs="+", help="only these metrics in the printed table (JSON has all)")
+    co.add_argument("--json", type=Path, help="write the comparison here")
     be = sub.add_parser("bench", help="median cost per control step of each stage, and the real-time factor")
     be.add_argument("--predictor", default="h36m-world",
                     help="zero-velocity, constant-velocity, a shipped checkpoint name or a checkpoint file")
@@ -74,11 +80,16 @@ def _cmd_run(args) -> None:
 
 def _cmd_sweep(args) -> None:
     from sim.runner import run_sweep
-    from sim.scenario import load_scenario
+    from sim.scenario import load_scenario, parse_scenario
 
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.seeds is not None and not 1 <= args.seeds <= 10000:
+        raise ValueError(f"--seeds must be in 1 .. 10000, got {args.seeds}")
     scenario, data = load_scenario(args.scenario, parse_sets(args.set))
+    if args.seeds is not None:
+        data.setdefault("sweep", {})["seeds"] = args.seeds
+        scenario, _ = parse_scenario(data, str(args.scenario))
     out = args.out or Path("runs") / f"{scenario.name}-sweep"
     summary = run_sweep(data, str(args.scenario), out, workers=args.workers, backend=args.backend,
                         data_root=args.data_root)
@@ -87,7 +98,31 @@ def _cmd_sweep(args) -> None:
         print("  ".join(keys))
         for row in summary:
             print("  ".join(str(row[k]) for k in keys))
-    print(f"wrote {out}/sweep.csv, summary.csv, sweep.png ({len(summary)} grid points)")
+    print(f"wrote {out}/episodes.csv, summary.csv, sweep.png ({len(summary)} grid points)")
+
+
+_COMPARE_DEFAULT = ("success", "time_to_handover_restricted_s", "min_robot_human_distance_m", "forecast_mm.400",
+                    "tracking_error_mean_m", "tracking_error_root_relative_mean_m")
+
+
+def _cmd_compare(args) -> None:
+    from sim.runner import compare_sweep
+
+    result = compare_sweep(args.sweep_dir, args.baseline)
+    shown = args.metrics or [m for m in _COMPARE_DEFAULT if m in result["metrics"]]
+    for metric in shown:
+        if metric not in result["metrics"]:
+            raise ValueError(f"--metrics {metric!r}: not a metric of {result['episodes']}; "
+                             f"metrics: {', '.join(result['metrics'])}")
+        print(f"{metric} (minus {args.baseline}, paired by seed, 95 % bootstrap interval)")
+        for name, d in result["metrics"][metric].items():
+            lo, hi = d["ci95"]
+            interval = "n/a" if lo is None else f"{lo:+.4f} … {hi:+.4f}"
+            mean = "n/a" if d["diff_mean"] is None else f"{d['diff_mean']:+.4f}"
+            print(f"  {name:<28} {mean:>9}  [{interval}]  n={d['n']}")
+    if args.json:
+        write_json_atomic(args.json, result)
+        print(f"wrote {args.json}")
 
 
 def _cmd_bench(args) -> None:
@@ -117,7 +152,7 @@ def _cmd_human(args) -> None:
     print(f"wrote {args.out} ({skeleton.num_joints} joints)")
 
 
-COMMANDS = {"run": _cmd_run, "sweep": _cmd_sweep, "bench": _cmd_bench, "human": _cmd_human}
+COMMANDS = {"run": _cmd_run, "sweep": _cmd_sweep, "compare": _cmd_compare, "bench": _cmd_bench, "human": _cmd_human}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -17,7 +17,8 @@ Stages:
 - :class:`LineOfSight` (model, data, layout, camera_pos_world): ray casts with ``mujoco.mj_multiRay``; geoms
   in :data:`sim.human.VISUAL_GEOM_GROUP` (3) never occlude. Put it first: it casts rays to the positions it
   receives.
-- :class:`GaussianNoise` (sigma_m), :class:`Delay` (delay_s, dt), :class:`FrameDrops` (p).
+- :class:`GaussianNoise` (sigma_m), :class:`Delay` (delay_s, dt), :class:`FrameDrops` (p),
+  :class:`NetworkJitter` (jitter_s, buffer_s): frames that arrive too late for the jitter buffer.
 
 Example::
 
@@ -48,6 +49,7 @@ __all__ = [
     "JointDropout",
     "LimbBursts",
     "LineOfSight",
+    "NetworkJitter",
     "Observation",
     "OcclusionPipeline",
     "Stage",
@@ -130,6 +132,27 @@ class FrameDrops(Stage):
     def __call__(self, t: float, positions: np.ndarray, visible: np.ndarray) -> Observation:
         dropped = self.rng.random() < self.p
         return Observation(positions.copy(), visible & (not dropped))
+
+
+class NetworkJitter(Stage):
+    """Network delay jitter behind a jitter buffer: a frame whose extra delay exceeds the buffer is lost.
+
+    Each frame's delay beyond the base latency is exponential with mean ``jitter_s``; the receiver plays
+    frames out ``buffer_s`` after their nominal arrival (a jitter buffer, as real-time streams use), so a
+    frame later than that never reaches it and the whole frame is hidden: P(lost) = exp(−buffer_s / jitter_s).
+    The buffer's own delay is added to the pipeline's :class:`Delay` (see ``PerceptionConfig``).
+    """
+
+    def __init__(self, jitter_s: float, buffer_s: float) -> None:
+        super().__init__()
+        self.jitter_s = _check_positive("NetworkJitter: jitter_s", jitter_s, "[s]")
+        if not (math.isfinite(buffer_s) and buffer_s >= 0.0):
+            raise ValueError(f"NetworkJitter: buffer_s must be a non-negative number [s], got {buffer_s}")
+        self.buffer_s = float(buffer_s)
+
+    def __call__(self, t: float, positions: np.ndarray, visible: np.ndarray) -> Observation:
+        late = self.rng.exponential(self.jitter_s) > self.buffer_s
+        return Observation(positions.copy(), visible & (not late))
 
 
 class GaussianNoise(Stage):

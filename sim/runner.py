@@ -7,8 +7,10 @@ joint, observation mask, prediction errors, robot state), ``timing.json`` (wall-
 
 A sweep runs each (grid point, seed) cell as an independent run in ``DIR/cells/<cell>/``, in parallel
 processes (or on Ray), skips cells whose ``metrics.json`` exists (so a killed sweep resumes), then
-aggregates ``DIR/sweep.csv`` (one row per cell), ``DIR/summary.csv`` (means over seeds per grid point,
-with success and failure rates for the handover) and ``DIR/sweep.png``.
+aggregates ``DIR/episodes.csv`` (one row per episode), ``DIR/summary.csv`` (per grid point: n, every metric's
+mean with its 95 % bootstrap interval, success and failure rates with Wilson intervals, the time to handover
+as a censored time: Kaplan–Meier median and restricted mean) and ``DIR/sweep.png``. :func:`compare_sweep`
+pairs the episodes by seed against a baseline predictor (:mod:`sim.stats`).
 """
 
 from __future__ import annotations
@@ -24,8 +26,13 @@ import numpy as np
 
 from sim.report import VideoWriter, plot_run, plot_sweep, versions, write_csv, write_json
 from sim.scenario import Scenario, build_task, parse_scenario, sweep_cells
+from sim.stats import censored_times, mean_ci, paired_diff, wilson_ci
+from sim.tasks.handover import OUTCOMES
 
-__all__ = ["run_scenario", "run_sweep", "summary_table", "cell_name"]
+FAILURES = tuple(o for o in OUTCOMES if o != "success")
+
+__all__ = ["run_scenario", "run_sweep", "summary_table", "cell_name", "aggregate_sweep", "compare_sweep",
+           "read_episodes"]
 
 _HORIZON_COLUMN_MS = 400  # the per-step forecast error column of steps.csv
 
@@ -122,10 +129,12 @@ def summary_table(metrics: dict) -> str:
     """A few lines that say how the run went."""
     lines = [f"{metrics['scenario']} · task {metrics['task']} · seed {metrics['seed']} · predictor {metrics['predictor']}"]
     if metrics["task"] == "handover":
-        keys = ("outcome", "time_to_handover_s", "handover_after_hand_arrived_s", "min_gripper_hand_distance_m",
-                "robot_human_contact_steps", "episode_s")
+        keys = ("outcome", "object_shape", "object_mass_kg", "time_to_handover_s", "time_to_goal_s",
+                "min_robot_human_distance_m", "max_robot_speed_near_human_mps", "ssm_violation_s",
+                "pre_approach_object_contact_steps", "episode_s")
     else:
-        keys = ("tracking_error_mean_m", "tracking_error_p95_m", "residual_lag_s", "latency_s", "episode_s")
+        keys = ("tracking_error_mean_m", "tracking_error_p95_m", "tracking_error_root_relative_mean_m",
+                "tracking_error_root_relative_p95_m", "residual_lag_s", "latency_s", "warmup_s", "episode_s")
     lines += [f"  {k:<32} {metrics.get(k)}" for k in keys]
     lines.append(f"  {'reconstruction_mm':<32} {metrics.get('reconstruction_mm')}")
     forecast = metrics.get("forecast_mm", {})
@@ -223,49 +232,128 @@ def _flat_metrics(metrics: dict) -> dict[str, Any]:
     return flat
 
 
-def aggregate_sweep(scenario: Scenario, out_dir: Path) -> list[dict]:
-    """sweep.csv, summary.csv and sweep.png from the finished cells."""
+def read_episodes(scenario: Scenario, out_dir: Path) -> list[dict]:
+    """One flat row per finished cell: its grid values, then every scalar metric (in the sweep's order)."""
     import json
 
-    rows, groups = [], {}
+    rows = []
     for overrides, seed in sweep_cells(scenario):
         path = out_dir / "cells" / cell_name(overrides, seed) / "metrics.json"
-        if not path.is_file():
-            continue
-        flat = _flat_metrics(json.loads(path.read_text()))
-        rows.append({**overrides, **flat})
-        groups.setdefault(tuple(overrides.items()), []).append(flat)
-    summary = [_summarise(dict(key), cells, scenario.scenario.task) for key, cells in groups.items()]
+        if path.is_file():
+            rows.append({**overrides, **_flat_metrics(json.loads(path.read_text()))})
+    return rows
+
+
+def aggregate_sweep(scenario: Scenario, out_dir: Path) -> list[dict]:
+    """episodes.csv (one row per episode), summary.csv (per grid point, with intervals) and sweep.png."""
+    rows = read_episodes(scenario, out_dir)
     if not rows:
-        return summary
-    columns = list(dict.fromkeys(k for r in rows for k in r))
-    write_csv(out_dir / "sweep.csv", [{c: r.get(c, "") for c in columns} for r in rows])
-    write_csv(out_dir / "summary.csv", summary)
+        return []
     grid = list(scenario.sweep.grid)
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault(tuple((k, row[k]) for k in grid), []).append(row)
+    summary = [_summarise(dict(key), cells, scenario) for key, cells in groups.items()]
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    write_csv(out_dir / "episodes.csv", [{c: r.get(c, "") for c in columns} for r in rows])
+    write_csv(out_dir / "summary.csv", summary)
     numeric = [k for k in grid if all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                       for v in scenario.sweep.grid[k])]
     if numeric:
         x_key = numeric[0]
         series = next((k for k in grid if k != x_key), None)
-        y_keys = ["success_rate", "time_to_handover_s", "forecast_mm.400"] if scenario.scenario.task == "handover" \
-            else ["tracking_error_mean_m", "residual_lag_s", "forecast_mm.400"]
+        y_keys = ["success_rate", "time_to_handover_rmst_s", "forecast_mm.400_mean"] \
+            if scenario.scenario.task == "handover" else \
+            ["tracking_error_mean_m_mean", "residual_lag_s_mean", "forecast_mm.400_mean"]
         plot_sweep(out_dir / "sweep.png", summary, x_key, series, y_keys)
     return summary
 
 
-def _summarise(overrides: dict, cells: list[dict], task: str) -> dict:
-    row: dict[str, Any] = {**overrides, "seeds": len(cells)}
-    if task == "handover":
-        outcomes = [c["outcome"] for c in cells]
-        row["success_rate"] = round(outcomes.count("success") / len(cells), 4)
-        for cause in ("contact", "drop", "timeout"):
-            row[f"failure_rate.{cause}"] = round(outcomes.count(cause) / len(cells), 4)
-    def is_number(v) -> bool:
-        return isinstance(v, (int, float)) and not isinstance(v, bool)
+# Metrics known only for successful episodes: a mean of them would compare different episode sets, so the
+# summary gives the censored-time statistics (time_to_handover_*) instead.
+_SUCCESS_ONLY = ("time_to_handover_s", "time_to_goal_s", "handover_after_hand_arrived_s", "release_time_s")
+_NOT_METRICS = ("seed", "steps")
 
-    numeric = [k for k in dict.fromkeys(k for c in cells for k in c) if k != "seed"
-               and any(is_number(c.get(k)) for c in cells)]
-    for key in numeric:  # means over the cells that have a value (handover times: successful episodes only)
-        values = [c[key] for c in cells if is_number(c.get(key))]
-        row[key] = round(float(np.mean(values)), 6)
-    return row
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+
+
+def _summarise(overrides: dict, cells: list[dict], scenario: Scenario) -> dict:
+    """One summary row: n, rates with Wilson intervals, censored times, every metric's mean and interval."""
+    row: dict[str, Any] = {**overrides, "n": len(cells)}
+    if scenario.scenario.task == "handover":
+        outcomes = [c["outcome"] for c in cells]
+        for name, count in [("success_rate", outcomes.count("success"))] + \
+                [(f"failure_rate.{cause}", outcomes.count(cause)) for cause in FAILURES]:
+            rate, low, high = wilson_ci(count, len(cells))
+            row.update({name: rate, f"{name}_ci95_low": low, f"{name}_ci95_high": high})
+        times = censored_times([c.get("time_to_handover_s") for c in cells], scenario.handover.timeout_s)
+        row.update({"time_to_handover_km_median_s": times["km_median"], "time_to_handover_rmst_s": times["rmst"],
+                    "time_to_handover_rmst_ci95_low": times["rmst_ci95_low"],
+                    "time_to_handover_rmst_ci95_high": times["rmst_ci95_high"]})
+    keys = [k for k in dict.fromkeys(k for c in cells for k in c)
+            if k not in _NOT_METRICS and k not in _SUCCESS_ONLY and k not in overrides
+            and any(_is_number(c.get(k)) for c in cells)]
+    for key in keys:
+        mean, low, high, n = mean_ci([float(c[key]) for c in cells if _is_number(c.get(key))])
+        row.update({f"{key}_mean": mean, f"{key}_ci95_low": low, f"{key}_ci95_high": high})
+        if n != len(cells):
+            row[f"{key}_n"] = n
+    return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in row.items()}
+
+
+# --- paired comparisons ---------------------------------------------------------------------------------
+
+
+def compare_sweep(out_dir: str | Path, baseline: str) -> dict:
+    """Paired-by-seed differences of every predictor against ``baseline`` in a finished sweep's episodes.csv.
+
+    Episodes are paired when they share the seed and every other grid value; a predictor is keyed by its
+    name, followed by ``@key=value`` for the other grid values when the grid has more than the predictor.
+    Returns ``{"baseline", "metrics": {metric: {predictor: {"diff_mean", "ci95": [lo, hi], "n"}}}}``.
+    """
+    import csv
+
+    path = Path(out_dir) / "episodes.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file; run `unimask-sim sweep` into {out_dir} first")
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    names = sorted({r["predictor"] for r in rows})
+    if baseline not in names:
+        raise ValueError(f"--baseline {baseline!r} is not in {path}; its predictors: {', '.join(names)}")
+    fixed = {"seed", "predictor", "predictor.name", "scenario", "task", "outcome", "first_contact"}
+    context_keys = [k for k in rows[0] if "." in k and k.split(".")[0] in _GRID_SECTIONS and k not in fixed
+                    and k != "predictor.name"]
+    metrics = [k for k in rows[0] if k not in fixed and k not in context_keys and k not in _NOT_METRICS
+               and k not in _SUCCESS_ONLY and any(_number(r[k]) is not None for r in rows)]
+    by_key: dict[tuple, dict[int, dict]] = {}
+    for r in rows:
+        by_key.setdefault((r["predictor"], *(r[k] for k in context_keys)), {})[int(r["seed"])] = r
+    result: dict[str, dict] = {}
+    for metric in ["success", *metrics]:
+        table = {}
+        for (name, *context), episodes in sorted(by_key.items()):
+            if name == baseline:
+                continue
+            base = by_key.get((baseline, *context), {})
+            label = name + "".join(f" @{k.split('.')[-1]}={v}" for k, v in zip(context_keys, context))
+            table[label] = paired_diff({s: _number(e[metric]) for s, e in episodes.items()},
+                                       {s: _number(e[metric]) for s, e in base.items()})
+        result[metric] = table
+    return {"baseline": baseline, "episodes": str(path), "metrics": result}
+
+
+_GRID_SECTIONS = ("motion", "perception", "predictor", "handover", "teleop", "scenario", "robot")
+
+
+def _number(text: str) -> float | None:
+    """A CSV cell as a number (True/False as 1/0), None when empty or not numeric."""
+    if text in ("True", "False"):
+        return float(text == "True")
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        return None
+    return value if np.isfinite(value) else None

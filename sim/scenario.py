@@ -27,9 +27,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from sim.tasks.common import PREDICTOR_NAMES, PerceptionConfig
+from sim.tasks.common import BASELINES, PREDICTOR_NAMES, PerceptionConfig
 from sim.tasks.handover import HandoverConfig
 from sim.tasks.teleop import TeleopConfig
+from unimask.baselines import make_baseline
 from unimask.config import ConfigError, load_dataclass, load_toml
 from unimask.data.synthetic import BUILTIN_MOTIONS, Clip, make_clip
 from unimask.online import shipped_checkpoints
@@ -60,6 +61,7 @@ class MotionConfig:
     name: str = "reach_handover"
     params: dict[str, Any] = field(default_factory=dict)
     randomize: bool = True
+    distribution: Literal["train", "heldout"] = "train"
     file: str = ""
     start_s: float = 0.0
     duration_s: float = 13.5
@@ -78,8 +80,14 @@ class MotionConfig:
 @dataclass(frozen=True)
 class PredictorConfig:
     name: str = "h36m-world"
+    params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if self.params:
+            if self.name not in BASELINES:
+                raise ValueError(f"params: predictor {self.name!r} takes none; only the baselines do "
+                                 f"({', '.join(BASELINES)})")
+            make_baseline(self.name, **self.params)  # an unknown or out-of-range parameter fails here
         if self.name in PREDICTOR_NAMES or self.name in shipped_checkpoints() or Path(self.name).is_file():
             return
         raise ValueError(f"unknown predictor {self.name!r}; expected one of {', '.join(PREDICTOR_NAMES)}, a shipped "
@@ -172,14 +180,31 @@ def make_motion(scenario: Scenario, seed: int, data_root: str | Path | None = No
             if scenario.scenario.task == "handover":
                 params.setdefault("hand", scenario.handover.hand)
             if motion.randomize:  # onset and speed drawn from the seed; the target is drawn by the generator
-                rng = np.random.default_rng([seed, 7])
-                params.setdefault("reach_start", float(rng.uniform(0.5, 2.0)))
-                params.setdefault("speed", float(rng.uniform(0.8, 1.25)))
+                for key, value in _reach_draws(seed, motion.distribution).items():
+                    params.setdefault(key, value)
         try:
             return make_clip(motion.name, **params)
         except (ValueError, TypeError) as err:
             raise ConfigError(f"[motion] {motion.name} with params {params}: {err}") from err
     return _h36m_motion(motion, data_root)
+
+
+def _reach_draws(seed: int, distribution: str) -> dict[str, Any]:
+    """Seeded reach timing. "train": onset 0.5–2 s, speed 0.8–1.25, a direct reach: what the shipped
+    checkpoints were co-trained on. "heldout": onset 0.5–2 s, speed outside that range (0.65–0.8 or
+    1.25–1.5), and a third each of direct reaches, reaches that pause part-way (0.3–0.8 s at 30–60 % of the
+    way) and reaches that pause, are withdrawn to rest and offered again."""
+    rng = np.random.default_rng([seed, 7])
+    draws: dict[str, Any] = {"reach_start": float(rng.uniform(0.5, 2.0))}
+    if distribution == "train":
+        return {**draws, "speed": float(rng.uniform(0.8, 1.25))}
+    slow = bool(rng.integers(2))
+    draws["speed"] = float(rng.uniform(0.65, 0.8) if slow else rng.uniform(1.25, 1.5))
+    kind = int(rng.integers(3))  # 0 direct, 1 hesitant, 2 withdrawn and re-offered
+    hesitation, fraction = float(rng.uniform(0.3, 0.8)), float(rng.uniform(0.3, 0.6))
+    if kind:
+        draws.update(hesitation=hesitation, hesitation_fraction=fraction, withdraw=kind == 2)
+    return draws
 
 
 def _h36m_motion(motion: MotionConfig, data_root: str | Path | None) -> Clip:
@@ -207,7 +232,8 @@ def build_task(scenario: Scenario, seed: int, data_root: str | Path | None = Non
     from sim.tasks.teleop import TeleopTask
 
     clip = make_motion(scenario, seed, data_root)
-    kwargs = {"control_hz": scenario.scenario.control_hz, "human_position": scenario.motion.position, "seed": seed}
+    kwargs = {"control_hz": scenario.scenario.control_hz, "human_position": scenario.motion.position, "seed": seed,
+              "predictor_params": dict(scenario.predictor.params)}
     if scenario.scenario.task == "handover":
         return HandoverTask(clip, clip.skeleton, scenario.perception, scenario.predictor.name, scenario.handover,
                             **kwargs)

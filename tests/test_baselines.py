@@ -36,3 +36,39 @@ def test_interpolation_inbetweens_linearly():
     out = Interpolation()(x, inbetween_mask(2, 4, 5, 3))
     assert torch.allclose(out, x)
     assert make_baseline("interpolation").uses_future and not make_baseline("zero-velocity").uses_future
+
+
+def test_lsq_velocity_and_kalman_extrapolate_a_ramp_and_beat_two_frames_under_noise():
+    import pytest
+
+    from unimask.baselines import Kalman, LsqVelocity
+
+    t = torch.arange(35, dtype=torch.float64) * 0.02  # 0.5 m/s at 25 Hz
+    x = t[None, :, None, None].expand(4, 35, 5, 3).clone()
+    visible = forecast_mask(4, 10, 25, 5)
+    assert torch.allclose(LsqVelocity()(x, visible), x, atol=1e-9)
+    assert torch.allclose(Kalman()(x, visible)[:, 10:], x[:, 10:], atol=0.02)
+    noisy = x + 0.005 * torch.randn(x.shape, generator=torch.Generator().manual_seed(0), dtype=x.dtype)
+    errors = {p.name: float((p(noisy, visible)[:, 10:] - x[:, 10:]).norm(dim=-1).mean())
+              for p in (ConstantVelocity(), LsqVelocity(), Kalman())}
+    assert errors["lsq-velocity"] < 0.5 * errors["constant-velocity"]
+    assert errors["kalman"] < 0.5 * errors["constant-velocity"]
+    with pytest.raises(ValueError, match="window must be an integer >= 2"):
+        LsqVelocity(1)
+    with pytest.raises(ValueError, match="takes parameters window"):
+        make_baseline("lsq-velocity", windw=3)
+
+
+def test_hidden_readings_are_skipped_not_believed():
+    from unimask.baselines import Kalman, LsqVelocity
+
+    t = torch.arange(35, dtype=torch.float64) * 0.02
+    x = t[None, :, None, None].expand(1, 35, 2, 3).clone()
+    visible = forecast_mask(1, 10, 25, 2)
+    visible[0, 6:10, 0] = False  # joint 0 hidden for the last four observed frames
+    x[0, 6:10, 0] = 1e6  # whatever a hidden entry holds must not matter
+    for predictor in (LsqVelocity(), Kalman()):
+        out = predictor(x, visible)
+        assert torch.isfinite(out).all()
+        # Joint 0 is extrapolated from its own readings through the hole: the ramp continues.
+        assert torch.allclose(out[0, 9, 0], t[9].expand(3), atol=0.03)

@@ -23,18 +23,21 @@ def _run(task):
     return records
 
 
-def test_clean_handover_succeeds_after_release_and_hold():
+def test_clean_handover_succeeds_after_release_hold_and_carry_to_the_goal():
     task = _task()
     records = _run(task)
     m = task.metrics()
     assert m["outcome"] == "success" and m["success"]
     assert m["release_time_s"] < m["time_to_handover_s"] <= m["release_time_s"] + 0.1 + 0.04 + 1e-9
+    assert m["time_to_goal_s"] >= m["time_to_handover_s"] + task.config.goal_hold_s
     assert records[-1].fingers_on_object == 2 and not records[-1].human_holds
+    assert np.linalg.norm(task.data.xpos[task._object_body] - task.goal_point) <= task.config.goal_tolerance_m
     phases = [r.phase for r in records]
-    assert phases[0] == "wait" and "approach" in phases and phases[-1] == "close"
+    assert phases[0] == "wait" and "approach" in phases and "close" in phases and phases[-1] == "carry"
     # The object stayed with the hand until the release: its true position tracked the hand end.
     held = [r for r in records if r.human_holds]
-    assert max(np.linalg.norm(r.object_true - task.data.xpos[task._object_body]) for r in held[-1:]) < 0.05
+    object_at_release = task._hold_target - task._carry_offset
+    assert np.linalg.norm(held[-1].object_true - object_at_release) < 0.05
     assert m["robot_human_contact_steps"] == 0 and m["min_gripper_hand_distance_m"] > 0.03
 
 
@@ -56,6 +59,73 @@ def test_robot_touching_the_human_is_a_contact_failure():
             break
     assert task.outcome == "contact"
     assert task.first_contact[0].startswith("human/")
+
+
+def test_without_carry_the_handover_itself_is_the_success():
+    task = _task(HandoverConfig(carry=False))
+    _run(task)
+    m = task.metrics()
+    assert m["success"] and m["time_to_goal_s"] == m["time_to_handover_s"]
+
+
+@pytest.mark.parametrize("shape, mass", [("box", 1.5), ("capsule", 0.2), ("cylinder", 1.0)])
+def test_every_object_shape_and_mass_is_carried(shape, mass):
+    task = _task(HandoverConfig(object_shape=shape, object_mass_kg=(mass, mass)), seed=1)
+    _run(task)
+    body = task._object_body
+    assert task.outcome == "success" and task.object_shape == shape
+    assert abs(task.model.body_mass[body] - mass) < 1e-9
+
+
+def test_object_shape_and_mass_are_drawn_from_the_seed():
+    draws = {(t.object_shape, round(t.object_mass_kg, 6)) for t in (_task(seed=s) for s in range(6))}
+    assert len(draws) == 6 and len({shape for shape, _ in draws}) >= 2
+    assert all(0.2 <= mass <= 1.5 for _, mass in draws)
+    assert (_task(seed=2).object_shape, _task(seed=2).object_mass_kg) == (_task(seed=2).object_shape,
+                                                                         _task(seed=2).object_mass_kg)
+    with pytest.raises(ValueError, match="object_shape must be one of"):
+        HandoverConfig(object_shape="torus")
+    with pytest.raises(ValueError, match="lo <= hi"):
+        HandoverConfig(object_mass_kg=(1.0, 0.5))
+
+
+def test_the_waiting_arm_is_out_of_the_reach_path():
+    for seed in range(4):
+        task = _task(seed=seed)
+        _run(task)
+        assert task.metrics()["pre_approach_object_contact_steps"] == 0
+        # The ready pose is near the base: farther from the human than the offered hand comes.
+        assert np.linalg.norm(task._ready_pos[:2] - task.ready_point[:2]) < 0.02
+
+
+def test_an_object_striking_the_waiting_arm_is_reported():
+    task = _task()
+    task.perceive()
+    # Move the held object onto the waiting gripper: the robot has not started its approach.
+    task.data.mocap_pos[task._holder] = task.data.geom("palm").xpos
+    for _ in range(5):
+        task.act(task.data.ctrl.copy())
+    m = task.metrics()
+    assert task.phase == "wait" and m["pre_approach_object_contact_steps"] >= 1
+    assert m["first_pre_approach_contact_s"] is not None
+
+
+def test_safety_metrics_see_every_robot_geom_not_only_the_gripper():
+    task = _task(position=(0.45, 0.0))
+    task.perceive()
+    chest = task.data.xpos[task.replay.layout.body_ids[task.skeleton.index("Spine1")]].copy()
+    command = task.arm.solve(chest, iterations=60)
+    for _ in range(25):
+        task.act(command.ctrl)
+        if task.done:
+            break
+    m = task.metrics()
+    assert task.outcome == "contact" and m["min_robot_human_distance_m"] <= 1e-3
+    assert m["max_robot_speed_near_human_mps"] > 0.05 and m["ssm_violation_s"] > 0
+    # A robot far from the human never violates the protective distance.
+    far = _task(HandoverConfig(timeout_s=0.4), position=(-1.5, 0.0))
+    _run(far)
+    assert far.metrics()["ssm_violation_s"] == 0 and far.metrics()["min_robot_human_distance_m"] > 1.0
 
 
 def test_opening_the_gripper_after_release_is_a_drop():

@@ -29,7 +29,7 @@ def test_same_seed_same_loop():
 
 
 def test_unknown_predictor_is_a_clear_error():
-    with pytest.raises(FileNotFoundError, match="'clairvoyant'; expected one of zero-velocity, constant-velocity, a"):
+    with pytest.raises(FileNotFoundError, match="'clairvoyant'; expected one of zero-velocity, constant-velocity, lsq-velocity, kalman, a"):
         ClosedLoop(LoopConfig(predictor="clairvoyant"))
     with pytest.raises(ValueError, match="'oracle' is not a streaming predictor"):
         ClosedLoop(LoopConfig(predictor="oracle"))

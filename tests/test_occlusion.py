@@ -14,6 +14,7 @@ from sim.occlusion import (
     JointDropout,
     LimbBursts,
     LineOfSight,
+    NetworkJitter,
     OcclusionPipeline,
     Stage,
     limb_groups,
@@ -118,6 +119,21 @@ def test_frame_drops_rate_whole_frames() -> None:
     masks = _masks(OcclusionPipeline([FrameDrops(0.25)], seed=4), 6000)
     assert ((masks.all(1)) | (~masks).all(1)).all()
     assert abs((~masks[:, 0]).mean() - 0.25) < 0.02
+
+
+def test_network_jitter_loses_frames_later_than_the_buffer() -> None:
+    masks = _masks(OcclusionPipeline([NetworkJitter(0.02, 0.04)], seed=2), 8000)
+    assert ((masks.all(1)) | (~masks).all(1)).all()  # whole frames
+    assert abs((~masks[:, 0]).mean() - np.exp(-2.0)) < 0.015  # P(exponential jitter > buffer)
+    with pytest.raises(ValueError, match="jitter_s"):
+        NetworkJitter(0.0, 0.04)
+
+
+def test_jitter_buffer_adds_to_the_delay() -> None:
+    from sim.tasks.common import PerceptionConfig
+
+    assert PerceptionConfig(delay_s=0.1, jitter_s=0.02, jitter_buffer_s=0.04).total_delay_s == pytest.approx(0.14)
+    assert PerceptionConfig(delay_s=0.1, jitter_buffer_s=0.04).total_delay_s == pytest.approx(0.1)  # no jitter
 
 
 def test_pipeline_hides_with_nan_and_checks_input() -> None:

@@ -25,7 +25,7 @@ def test_shipped_scenarios_validate(path):
     ({**BASE, "perception": {"burst_p": "high"}}, "'perception.burst_p' must be float"),
     ({**BASE, "perception": {"burst_p": 1.5}}, "burst_p must be in 0.0 .. 0.95"),
     ({"scenario": {"name": "t", "task": "juggle"}}, "'scenario.task' must be one of 'handover', 'teleop'"),
-    ({**BASE, "predictor": {"name": "clairvoyant"}}, "unknown predictor 'clairvoyant'; expected one of zero-velocity, constant-velocity, oracle"),
+    ({**BASE, "predictor": {"name": "clairvoyant"}}, "unknown predictor 'clairvoyant'; expected one of zero-velocity, constant-velocity, lsq-velocity, kalman, oracle, oracle-now"),
     ({**BASE, "motion": {"name": "dance"}}, "not a built-in motion"),
     ({**BASE, "sweep": {"grid": {"perception.nope": [1]}}}, "is not a scenario key"),
     ({"scenario": {"task": "handover"}}, "missing required key 'scenario.name'"),
@@ -80,8 +80,11 @@ def test_sweep_runs_cells_resumes_and_aggregates(tmp_path):
                 "sweep": {"seeds": 2, "grid": {"perception.burst_p": [0.0, 0.3]}}}
     ran = []
     summary = run_sweep(scenario, "s.toml", tmp_path, workers=1, on_cell=ran.append)
-    assert len(ran) == 4 and len(summary) == 2 and {r["seeds"] for r in summary} == {2}
-    assert (tmp_path / "sweep.csv").read_text().count("\n") == 5 and (tmp_path / "sweep.png").is_file()
+    assert len(ran) == 4 and len(summary) == 2 and {r["n"] for r in summary} == {2}
+    assert (tmp_path / "episodes.csv").read_text().count("\n") == 5 and (tmp_path / "sweep.png").is_file()
+    for row in summary:  # every metric with its interval
+        assert row["tracking_error_mean_m_ci95_low"] <= row["tracking_error_mean_m_mean"] \
+            <= row["tracking_error_mean_m_ci95_high"]
     (tmp_path / "cells" / cell_name({"perception.burst_p": 0.3}, 1) / "metrics.json").unlink()  # as after a kill
     ran.clear()
     run_sweep(scenario, "s.toml", tmp_path, workers=1, on_cell=ran.append)
@@ -104,3 +107,57 @@ def test_ray_backend(tmp_path):
                 "motion": {"name": "walk", "duration_s": 2.0}, "sweep": {"seeds": 2}}
     assert run_sweep(scenario, "r.toml", tmp_path, workers=2, backend="ray") == \
         run_sweep(scenario, "r.toml", tmp_path / "serial", workers=1)
+
+
+def _handover_sweep(tmp_path, predictors, seeds=3):
+    scenario = {"scenario": {"name": "h", "task": "handover"}, "perception": {"line_of_sight": False},
+                "motion": {"name": "reach_handover", "duration_s": 6.0},
+                "handover": {"timeout_s": 6.0, "carry": False},
+                "sweep": {"seeds": seeds, "grid": {"predictor.name": predictors}}}
+    return run_sweep(scenario, "h.toml", tmp_path, workers=1)
+
+
+def test_handover_sweep_summary_has_wilson_intervals_and_censored_times(tmp_path):
+    summary = _handover_sweep(tmp_path, ["zero-velocity", "oracle"])
+    for row in summary:
+        assert row["n"] == 3 and 0 <= row["success_rate_ci95_low"] <= row["success_rate"] <= row["success_rate_ci95_high"] <= 1
+        assert row["success_rate"] < 1 or row["success_rate_ci95_low"] < 1  # 3/3 is not certainty
+        assert row["time_to_handover_rmst_s"] is not None and "time_to_handover_s_mean" not in row
+        assert row["min_robot_human_distance_m_ci95_low"] <= row["min_robot_human_distance_m_mean"]
+
+
+def test_compare_pairs_by_seed_and_the_cli_writes_json(tmp_path, capsys):
+    from sim.cli import main as sim_main
+    from sim.runner import compare_sweep
+
+    _handover_sweep(tmp_path, ["zero-velocity", "oracle", "oracle-now"], seeds=3)
+    result = compare_sweep(tmp_path, "zero-velocity")
+    diff = result["metrics"]["time_to_handover_restricted_s"]
+    assert set(diff) == {"oracle", "oracle-now"} and all(d["n"] == 3 for d in diff.values())
+    episodes = (tmp_path / "episodes.csv").read_text().splitlines()
+    header = episodes[0].split(",")
+    col, pred, seed = (header.index(k) for k in ("time_to_handover_restricted_s", "predictor", "seed"))
+    rows = [r.split(",") for r in episodes[1:]]
+    by = {(r[pred], int(r[seed])): float(r[col]) for r in rows}
+    expected = sum(by[("oracle", s)] - by[("zero-velocity", s)] for s in range(3)) / 3
+    assert abs(diff["oracle"]["diff_mean"] - expected) < 1e-9
+    out = tmp_path / "cmp.json"
+    assert sim_main(["compare", str(tmp_path), "--baseline", "zero-velocity", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["metrics"]["success"]["oracle"]["n"] == 3
+    assert "time_to_handover_restricted_s" in capsys.readouterr().out
+    assert sim_main(["compare", str(tmp_path), "--baseline", "kalman"]) == 2
+    assert "'kalman' is not in" in capsys.readouterr().err
+    assert sim_main(["compare", str(tmp_path / "nothing"), "--baseline", "oracle"]) == 2
+
+
+def test_sweep_seeds_option_overrides_the_scenario(tmp_path, capsys):
+    from sim.cli import main as sim_main
+
+    path = tmp_path / "s.toml"
+    path.write_text('[scenario]\nname = "s"\ntask = "teleop"\n[perception]\nline_of_sight = false\n'
+                    '[predictor]\nname = "zero-velocity"\n[teleop]\nduration_s = 0.4\n'
+                    '[motion]\nname = "walk"\nduration_s = 2.0\n[sweep]\nseeds = 5\n')
+    assert sim_main(["sweep", str(path), "--seeds", "2", "--out", str(tmp_path / "o")]) == 0
+    assert (tmp_path / "o" / "episodes.csv").read_text().count("\n") == 3
+    assert sim_main(["sweep", str(path), "--seeds", "0"]) == 2
+    assert "--seeds must be in 1 .. 10000" in capsys.readouterr().err

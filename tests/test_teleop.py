@@ -34,6 +34,26 @@ def test_latency_lags_and_constant_velocity_compensation_cuts_it():
     assert compensated["residual_lag_s"] < late["residual_lag_s"]
 
 
+def test_warmup_root_relative_error_and_the_link():
+    clip = walk(4.0, seed=0)
+
+    def run(config, predictor="zero-velocity"):
+        task = TeleopTask(clip, clip.skeleton, CLEAN, predictor, config)
+        records = [task.step() for _ in range(task.steps_total)]
+        return task, records, task.metrics()
+
+    task, records, m = run(TeleopConfig(latency_s=0.2, compensate=False, duration_s=4.0, warmup_s=1.0))
+    after = [r.error_m for r in records[25:]]
+    assert m["tracking_error_mean_m"] == pytest.approx(np.mean(after), abs=1e-6) and m["warmup_s"] == 1.0
+    # On a walk the late avatar trails the whole body: the root-relative error leaves that translation out.
+    assert m["tracking_error_root_relative_mean_m"] < 0.7 * m["tracking_error_mean_m"]
+    _, _, lossy = run(TeleopConfig(latency_s=0.2, compensate=True, duration_s=4.0, jitter_s=0.03,
+                                   jitter_buffer_s=0.04, packet_loss_p=0.2), "oracle-now")
+    assert lossy["latency_s"] == pytest.approx(0.24)  # the jitter buffer adds to the latency
+    with pytest.raises(ValueError, match="packet_loss_p must be in"):
+        TeleopConfig(packet_loss_p=1.0)
+
+
 def test_trunk_completion_is_exact_on_a_rigid_trunk():
     clip = walk(2.0, seed=1)
     joints = clip.positions()

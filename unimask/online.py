@@ -178,10 +178,10 @@ class StreamingPredictor:
                    int(meta["t_pred"]), meta["skeleton"].reference_position(), float(meta["fps"]))
 
     @classmethod
-    def baseline(cls, name: str, num_joints: int, t_obs: int = 10, t_pred: int = 25) -> StreamingPredictor:
+    def baseline(cls, name: str, num_joints: int, t_obs: int = 10, t_pred: int = 25, **params) -> StreamingPredictor:
         from unimask.baselines import make_baseline
 
-        return cls(make_baseline(name), num_joints, t_obs, t_pred)
+        return cls(make_baseline(name, **params), num_joints, t_obs, t_pred)
 
     def reset(self) -> None:
         self._count, self._last_t = 0, -np.inf

@@ -26,6 +26,7 @@ from sim.occlusion import (
     JointDropout,
     LimbBursts,
     LineOfSight,
+    NetworkJitter,
     OcclusionPipeline,
     limb_groups,
 )
@@ -36,6 +37,7 @@ from unimask.skeleton import Skeleton
 __all__ = [
     "BASELINES",
     "ORACLE",
+    "ORACLE_NOW",
     "PREDICTOR_NAMES",
     "OracleTrack",
     "check_ranges",
@@ -53,7 +55,11 @@ __all__ = [
 BASELINES = tuple(name for name, cls in _ALL_BASELINES.items() if not cls.uses_future)
 # The simulation's ground truth as the predictor: the upper bound on what prediction can buy a task.
 ORACLE = "oracle"
-PREDICTOR_NAMES = (*BASELINES, ORACLE)
+# The true present pose, its forecast the present held: perfect perception and no prediction. The gap from
+# zero-velocity to it is what perception repair can buy; from it to "oracle", what prediction can buy.
+ORACLE_NOW = "oracle-now"
+ORACLES = (ORACLE, ORACLE_NOW)
+PREDICTOR_NAMES = (*BASELINES, *ORACLES)
 HORIZONS_MS = (80, 160, 320, 400, 560, 1000)
 
 
@@ -80,6 +86,8 @@ class PerceptionConfig:
         noise_m: Gaussian position noise σ [m].
         delay_s: perception (or communication) delay [s].
         frame_drop_p: probability that a whole frame is lost [-].
+        jitter_s: mean of the exponential network jitter on top of ``delay_s`` [s] (0: none).
+        jitter_buffer_s: the jitter buffer: frames later than this are lost; it adds to the delay [s].
     """
 
     line_of_sight: bool = True
@@ -89,11 +97,19 @@ class PerceptionConfig:
     noise_m: float = 0.0
     delay_s: float = 0.0
     frame_drop_p: float = 0.0
+    jitter_s: float = 0.0
+    jitter_buffer_s: float = 0.0
+
+    @property
+    def total_delay_s(self) -> float:
+        """The delay the predictor's observations arrive with: ``delay_s`` plus the jitter buffer [s]."""
+        return self.delay_s + (self.jitter_buffer_s if self.jitter_s > 0 else 0.0)
 
     def __post_init__(self) -> None:
         check_ranges(self, {"burst_p": (0.0, 0.95, "[-]"), "burst_s": (1e-3, 60.0, "[s]"), "dropout_p": (0.0, 1.0, "[-]"),
                             "noise_m": (0.0, 1.0, "[m]"), "delay_s": (0.0, 5.0, "[s]"),
-                            "frame_drop_p": (0.0, 1.0, "[-]")})
+                            "frame_drop_p": (0.0, 1.0, "[-]"), "jitter_s": (0.0, 1.0, "[s]"),
+                            "jitter_buffer_s": (0.0, 1.0, "[s]")})
 
 
 def build_perception(config: PerceptionConfig, model, data, layout: HumanLayout, skeleton: Skeleton,
@@ -108,20 +124,25 @@ def build_perception(config: PerceptionConfig, model, data, layout: HumanLayout,
         stages.append(JointDropout(config.dropout_p))
     if config.frame_drop_p > 0:
         stages.append(FrameDrops(config.frame_drop_p))
+    if config.jitter_s > 0:
+        stages.append(NetworkJitter(config.jitter_s, config.jitter_buffer_s))
     if config.noise_m > 0:
         stages.append(GaussianNoise(config.noise_m))
-    if config.delay_s > 0:
-        stages.append(Delay(config.delay_s, dt))
+    if config.total_delay_s > 0:
+        stages.append(Delay(config.total_delay_s, dt))
     return OcclusionPipeline(stages, seed=seed)
 
 
-def make_predictor(name: str, skeleton: Skeleton, t_obs: int = 10, t_pred: int = 25) -> StreamingPredictor:
-    """A streaming predictor by name: a baseline, a shipped checkpoint or a checkpoint file."""
+def make_predictor(name: str, skeleton: Skeleton, t_obs: int = 10, t_pred: int = 25,
+                   params: dict | None = None) -> StreamingPredictor:
+    """A streaming predictor by name: a baseline (with its ``params``), a shipped checkpoint or a checkpoint file."""
     if name in BASELINES:
-        return StreamingPredictor.baseline(name, skeleton.num_predicted, t_obs, t_pred)
-    if name == ORACLE:
-        raise ValueError(f"{ORACLE!r} is not a streaming predictor: it reads the true motion of a replay, so build "
+        return StreamingPredictor.baseline(name, skeleton.num_predicted, t_obs, t_pred, **(params or {}))
+    if name in ORACLES:
+        raise ValueError(f"{name!r} is not a streaming predictor: it reads the true motion of a replay, so build "
                          "it with make_perceiver(..., replay=...)")
+    if params:
+        raise ValueError(f"predictor {name!r} takes no parameters; got {', '.join(params)}")
     try:
         return StreamingPredictor.from_checkpoint(name, skeleton=skeleton)
     except FileNotFoundError:
@@ -130,11 +151,12 @@ def make_predictor(name: str, skeleton: Skeleton, t_obs: int = 10, t_pred: int =
 
 
 def make_perceiver(name: str, pipeline: OcclusionPipeline, skeleton: Skeleton, delay_s: float, replay,
-                   t_pred: int = 25) -> Perceiver:
-    """The perception chain with the predictor ``name``; "oracle" reads the true motion from ``replay``."""
-    if name == ORACLE:
-        return Perceiver(pipeline, None, skeleton, delay_s, oracle=OracleTrack(replay, skeleton.predicted, t_pred))
-    return Perceiver(pipeline, make_predictor(name, skeleton), skeleton, delay_s)
+                   t_pred: int = 25, params: dict | None = None) -> Perceiver:
+    """The perception chain with the predictor ``name``; the oracles read the true motion from ``replay``."""
+    if name in ORACLES:
+        track = OracleTrack(replay, skeleton.predicted, t_pred, hold_present=name == ORACLE_NOW)
+        return Perceiver(pipeline, None, skeleton, delay_s, oracle=track)
+    return Perceiver(pipeline, make_predictor(name, skeleton, t_pred=t_pred, params=params), skeleton, delay_s)
 
 
 class OracleTrack:
@@ -148,10 +170,12 @@ class OracleTrack:
         predicted: the skeleton's predicted joint indices.
         t_pred: forecast frames.
         fps: forecast frame rate [Hz].
+        hold_present: forecast the present pose held (``oracle-now``) instead of the true future.
     """
 
-    def __init__(self, replay, predicted, t_pred: int = 25, fps: float = 25.0) -> None:
+    def __init__(self, replay, predicted, t_pred: int = 25, fps: float = 25.0, hold_present: bool = False) -> None:
         self.t_pred, self.fps, self.clip_fps = t_pred, fps, replay.fps
+        self.hold_present = hold_present
         track = []
         for i in range(replay.num_frames):
             replay.set_time(i / replay.fps)
@@ -167,6 +191,8 @@ class OracleTrack:
         i1 = np.minimum(i0 + 1, len(self.track) - 1)
         alpha = (frames - i0)[:, None, None]
         poses = (1.0 - alpha) * self.track[i0] + alpha * self.track[i1]
+        if self.hold_present:
+            return poses[0], np.repeat(poses[:1], self.t_pred, axis=0)
         return poses[0], poses[1:]
 
 

@@ -1,22 +1,33 @@
-"""Human-to-robot handover: the human reaches out holding an object, the arm meets the hand and takes it.
+"""Human-to-robot handover: the human reaches out holding an object, the arm takes it and carries it away.
 
 Rules (as the established handover benchmark counts them, PROTOCOLS.md):
 
-- The human holds the object (a cylinder welded to a mocap body that follows the hand) until the robot has
-  held it with both fingers for ``release_after_s``; then the human lets go (the weld is switched off).
-- Success: after the human let go, both fingers stay in contact with the object for ``hold_s``.
+- The human holds the object (welded to a mocap body that follows the hand) until the robot has held it
+  with both fingers for ``release_after_s``; then the human lets go (the weld is switched off).
+- Handed over (``time_to_handover_s``): after the human let go, both fingers stay on the object for ``hold_s``.
+- Success: with ``carry`` (the default), the robot then carries the object to the goal (``goal_m``, away from
+  the human) and holds it within ``goal_tolerance_m`` for ``goal_hold_s`` (``time_to_goal_s``); without
+  ``carry``, the handover itself is the success.
 - Failure causes: "contact" (any robot geom touches the human's body), "drop" (after the human let go the
   fingers lose the object for ``drop_after_s``, or it falls below ``drop_height_m``), "timeout" (no
-  success within ``timeout_s``).
+  success within ``timeout_s``). Each is a physics outcome of the simulation.
+- Reported besides (not failures): ``pre_approach_object_contact_steps``, steps in which the object touched
+  the robot before the approach phase (the offered object striking a waiting arm), and the safety metrics
+  of :mod:`sim.safety` (separation from the human over every robot and human geom, robot speed near the
+  human, time below the ISO/TS 15066 protective separation distance).
+
+Objects: ``object_shape`` "cylinder", "box", "capsule" or "random" (one of the three drawn from the seed), and
+a mass drawn uniformly from ``object_mass_kg`` (lo, hi) with the same seed.
 
 Where the object is: upright, its centre ``object_offset_m`` beyond the hand's end joint along the hand
 (wrist → hand end), so the human holds it at its near side and the robot grasps its far side. The robot
 computes the same point from the predicted wrist and hand end.
 
-The built-in policy (:meth:`HandoverTask.policy`) has four phases, the gripper approaching horizontally
+The built-in policy (:meth:`HandoverTask.policy`) has five phases, the gripper approaching horizontally
 from the robot's side with its fingers closing sideways:
 
-- "wait": hold the ready pose until the hand is offered (its end ``offer_distance_m`` in front of the chest,
+- "wait": hold the ready pose (``ready_m``: close to the robot's base, out of the human's reach path) until
+  the hand is offered (its end ``offer_distance_m`` in front of the chest,
   towards the robot) now or, anticipating, in any forecast frame up to ``lookahead_s`` ahead;
 - "reach": go to the pre-grasp point ``pregrasp_m`` in front of the object at the *meeting point*, where
   the offered hand comes to rest. Without anticipation that is where the object is now; with it, the
@@ -24,7 +35,8 @@ from the robot's side with its fingers closing sideways:
   last offered frame, the hand still moving at the horizon);
 - "approach": once at the pre-grasp point of the object's current estimate, move in onto it;
 - "close": within ``grasp_distance_m``, close the gripper and hold still; a miss (fingers shut on nothing)
-  opens the gripper and goes back to "reach".
+  opens the gripper and goes back to "reach";
+- "carry": once the human has let go, take the object to the goal and hold it there.
 
 The gripper's setpoint moves at most ``max_speed_mps`` (a collaborative robot's speed limit near people):
 that is what makes a head start, from knowing early where the hand will stop, worth something.
@@ -41,6 +53,7 @@ import numpy as np
 
 from sim.human import human_contacts
 from sim.retarget import ArmRetargeter
+from sim.safety import SafetyMonitor, SsmParameters, subtree_geoms
 from sim.tasks.common import (
     ForecastLog,
     Percept,
@@ -55,6 +68,7 @@ from unimask.skeleton import Skeleton
 __all__ = ["OUTCOMES", "HandoverConfig", "HandoverStep", "HandoverTask"]
 
 OUTCOMES = ("success", "contact", "drop", "timeout")
+OBJECT_SHAPES = ("cylinder", "box", "capsule")
 _FINGERS = ("finger_left", "finger_right")
 _UP = np.array([0.0, 0.0, 1.0])
 
@@ -70,7 +84,13 @@ class HandoverConfig:
         max_speed_mps: speed limit of the gripper's setpoint [m/s].
         rest_speed_mps: the hand counts as at rest (the meeting point) below this speed [m/s].
         timeout_s: failure when no success by then [s].
-        hold_s: how long the robot must hold the object after the human let go [s].
+        hold_s: how long the robot must hold the object after the human let go (handed over) [s].
+        carry: success needs the object carried to the goal and held there.
+        goal_m: the goal of the object's centre from the robot's base: (towards the human, to the robot's
+            left, up) [m].
+        goal_tolerance_m: the object counts as at the goal within this distance [m].
+        goal_hold_s: how long it must stay there, held [s].
+        ready_m: the ready pose of the gripper from the robot's base: (towards the human, up) [m].
         release_after_s: the human lets go once both fingers have touched the object this long [s].
         drop_after_s: after the release, fingers off the object this long is a drop [s].
         drop_height_m: the object below this height is a drop [m].
@@ -79,9 +99,11 @@ class HandoverConfig:
         approach_tolerance_m: distance to the pre-grasp point at which the approach starts [m].
         grasp_distance_m: distance to the object's estimate at which the gripper closes [m].
         object_offset_m: object centre beyond the hand's end joint, along the hand [m].
-        object_radius_m: cylinder radius [m].
-        object_height_m: cylinder height [m].
-        object_mass_kg: object mass [kg].
+        object_shape: "cylinder", "box", "capsule" or "random" (drawn from the seed).
+        object_radius_m: cylinder and capsule radius, half the box's width [m].
+        object_height_m: cylinder and box height [m].
+        object_mass_kg: (lo, hi): the mass is drawn uniformly in this range from the seed [kg].
+        ssm: the separation-monitoring parameters of the safety metrics.
     """
 
     hand: Literal["right", "left"] = "right"
@@ -91,6 +113,11 @@ class HandoverConfig:
     rest_speed_mps: float = 0.1
     timeout_s: float = 13.0
     hold_s: float = 0.1
+    carry: bool = True
+    goal_m: tuple[float, float, float] = (0.25, 0.40, 0.45)
+    goal_tolerance_m: float = 0.05
+    goal_hold_s: float = 0.5
+    ready_m: tuple[float, float] = (0.30, 0.45)
     release_after_s: float = 0.2
     drop_after_s: float = 0.08
     drop_height_m: float = 0.3
@@ -99,13 +126,19 @@ class HandoverConfig:
     approach_tolerance_m: float = 0.03
     grasp_distance_m: float = 0.025
     object_offset_m: float = 0.09
+    object_shape: str = "random"
     object_radius_m: float = 0.025
     object_height_m: float = 0.16
-    object_mass_kg: float = 0.2
+    object_mass_kg: tuple[float, float] = (0.2, 1.5)
+    ssm: SsmParameters = SsmParameters()
 
     def __post_init__(self) -> None:
         if self.hand not in ("right", "left"):
             raise ValueError(f"hand must be 'right' or 'left', got {self.hand!r}")
+        if self.object_shape not in (*OBJECT_SHAPES, "random"):
+            raise ValueError(f"object_shape must be one of {', '.join(OBJECT_SHAPES)}, random; got {self.object_shape!r}")
+        if self.object_mass_kg[0] > self.object_mass_kg[1]:
+            raise ValueError(f"object_mass_kg must be (lo, hi) with lo <= hi, got {self.object_mass_kg}")
         check_ranges(self, {"lookahead_s": (0.0, 1.0, "[s]"), "max_speed_mps": (0.01, 10.0, "[m/s]"),
                             "rest_speed_mps": (0.0, 5.0, "[m/s]"),
                             "timeout_s": (0.1, 120.0, "[s]"),
@@ -114,7 +147,9 @@ class HandoverConfig:
                             "offer_distance_m": (0.0, 1.0, "[m]"), "pregrasp_m": (0.0, 0.5, "[m]"),
                             "approach_tolerance_m": (1e-3, 0.5, "[m]"), "grasp_distance_m": (1e-3, 0.2, "[m]"),
                             "object_offset_m": (0.0, 0.5, "[m]"), "object_radius_m": (0.005, 0.04, "[m]"),
-                            "object_height_m": (0.02, 0.5, "[m]"), "object_mass_kg": (0.001, 5.0, "[kg]")})
+                            "object_height_m": (0.02, 0.5, "[m]"), "object_mass_kg": (0.001, 5.0, "[kg]"),
+                            "goal_m": (-1.0, 1.0, "[m]"), "goal_tolerance_m": (0.005, 0.5, "[m]"),
+                            "goal_hold_s": (0.0, 5.0, "[s]"), "ready_m": (0.0, 1.0, "[m]")})
 
 
 class HandoverStep(NamedTuple):
@@ -141,17 +176,20 @@ class HandoverTask:
         clip: the human's motion (y-up skeleton frame), e.g. ``unimask.data.synthetic.reach_handover``.
         skeleton: its skeleton.
         perception: the occlusion models.
-        predictor: "zero-velocity", "constant-velocity", "oracle" (the true motion), a shipped checkpoint
+        predictor: a baseline ("zero-velocity", "lsq-velocity", "kalman", ...), "oracle" (the true motion),
+            "oracle-now" (the true present, held), a shipped checkpoint
             name or a checkpoint file.
         config: rules, object, policy.
         control_hz: control rate [Hz].
         human_position: (x, y) of the human [m]; it faces +x, the arm.
         seed: seeds the occlusion.
+        predictor_params: the baseline predictor's parameters (e.g. ``{"window": 6}`` for lsq-velocity).
     """
 
     def __init__(self, clip, skeleton: Skeleton, perception: PerceptionConfig | None = None,
                  predictor: str = "h36m-world", config: HandoverConfig | None = None, *,
-                 control_hz: float = 25.0, human_position: tuple[float, float] = (0.0, 0.0), seed: int = 0) -> None:
+                 control_hz: float = 25.0, human_position: tuple[float, float] = (0.0, 0.0), seed: int = 0,
+                 predictor_params: dict | None = None) -> None:
         perception, config = perception or PerceptionConfig(), config or HandoverConfig()
         self.config, self.clip, self.skeleton, self.control_hz = config, clip, skeleton, control_hz
         self.dt = 1.0 / control_hz
@@ -159,6 +197,10 @@ class HandoverTask:
         self._joints = {name: skeleton.index(name) for name in (f"{side}Hand", f"{side[0]}_Wrist_End")}
         predicted = list(skeleton.predicted)
         self._predicted_joints = {name: predicted.index(j) for name, j in self._joints.items()}
+        draw = np.random.default_rng([seed, 11])
+        self.object_shape = config.object_shape if config.object_shape != "random" else \
+            OBJECT_SHAPES[int(draw.integers(len(OBJECT_SHAPES)))]
+        self.object_mass_kg = float(draw.uniform(*config.object_mass_kg))
         scene = build_scene("arm7", skeleton, clip, human_position=human_position, extend=self._add_object)
         self.model, self.data, self.replay = scene
         self.substeps = max(1, round(self.dt / self.model.opt.timestep))
@@ -171,10 +213,20 @@ class HandoverTask:
         self._holder = self.model.body_mocapid[self.model.body("handover_holder").id]
         self._object_qadr = self.model.jnt_qposadr[self.model.body_jntadr[self._object_body]]
         self._robot_base_xy = self.model.body("arm_base").pos[:2].copy()
+        self._robot_geoms = subtree_geoms(self.model, "arm_base")
+        human_geoms = [g for g in range(self.model.ngeom) if self.model.geom(g).name.startswith("human/")]
+        self.safety = SafetyMonitor(self.model, self.data, self._robot_geoms, human_geoms, self.dt, config.ssm)
         self._chest = predicted.index(skeleton.index("Spine1"))
-        delay = round(perception.delay_s * control_hz) / control_hz
+        base = self.model.body("arm_base").pos
+        self._human_xy = np.asarray(human_position, float)
+        towards = np.append(self._human_xy - self._robot_base_xy, 0.0)
+        towards /= max(np.linalg.norm(towards), 1e-9)
+        left = np.cross(_UP, towards)
+        self.ready_point = base + towards * config.ready_m[0] + _UP * config.ready_m[1]
+        self.goal_point = base + towards * config.goal_m[0] + left * config.goal_m[1] + _UP * config.goal_m[2]
+        delay = round(perception.total_delay_s * control_hz) / control_hz
         pipeline = build_perception(perception, self.model, self.data, self.replay.layout, skeleton, self.dt, seed)
-        self.perceiver = make_perceiver(predictor, pipeline, skeleton, delay, self.replay)
+        self.perceiver = make_perceiver(predictor, pipeline, skeleton, delay, self.replay, params=predictor_params)
         self.lookahead_frames = max(1, round(config.lookahead_s * self.perceiver.fps))
         self.ghost_frames = self.lookahead_frames  # the video's prediction ghost: the far end of the plan
         self.seed = seed
@@ -188,14 +240,24 @@ class HandoverTask:
         holder.add_site(name="handover_holder", size=[0.005, 0, 0], group=3)
         body = spec.worldbody.add_body(name="handover_object", pos=[0.0, 0.0, 1.0])
         body.add_freejoint(name="handover_object")
-        body.add_geom(name="handover_object", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                      size=[cfg.object_radius_m, cfg.object_height_m / 2.0, 0.0], mass=cfg.object_mass_kg,
+        r, half = cfg.object_radius_m, cfg.object_height_m / 2.0
+        shape, size = {"cylinder": (mujoco.mjtGeom.mjGEOM_CYLINDER, [r, half, 0.0]),
+                       "box": (mujoco.mjtGeom.mjGEOM_BOX, [r, r, half]),
+                       "capsule": (mujoco.mjtGeom.mjGEOM_CAPSULE, [r, half - r, 0.0])}[self.object_shape]
+        body.add_geom(name="handover_object", type=shape, size=size, mass=self.object_mass_kg,
                       contype=1, conaffinity=1, group=0, condim=4, friction=[1.5, 0.01, 0.001],
                       rgba=[0.95, 0.75, 0.15, 1.0])
         # Weld the object's frame onto the holder's (no offset): the human's grip, switched off on release.
         spec.add_equality(name="handover_grip", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
                           name1="handover_object", name2="handover_holder",
                           data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0], solref=[0.01, 1.0])
+
+    def _facing_robot(self, point: np.ndarray) -> np.ndarray:
+        """Upright orientation (w, x, y, z) turned about z so that the object's x axis points at the robot's
+        base: the human offers a box square to the gripper, as people do."""
+        dx, dy = self._robot_base_xy - point[:2]
+        yaw = np.arctan2(dy, dx)
+        return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
 
     def object_point(self, joints: np.ndarray, index: dict[str, int]) -> np.ndarray:
         """Object centre [m] from wrist and hand-end positions in ``joints`` (rows named by ``index``)."""
@@ -215,12 +277,18 @@ class HandoverTask:
         self.replay.set_time(0.0)
         object_now = self.object_point(self.replay.joint_positions_world(), self._joints)
         self.data.mocap_pos[self._holder] = object_now
+        self.data.mocap_quat[self._holder] = self._facing_robot(object_now)
         self.data.qpos[self._object_qadr:self._object_qadr + 7] = [*object_now, 1.0, 0.0, 0.0, 0.0]
         self.data.eq_active[self._weld] = 1
         mujoco.mj_forward(self.model, self.data)
-        self.arm.reset()
+        self._start_at_ready_pose()
         self._ready_pos = self.data.site("ee").xpos.copy()
         self._setpoint = self._ready_pos.copy()
+        self.safety.reset()
+        self.goal_time: float | None = None
+        self._goal_s = 0.0
+        self._carry_offset = np.zeros(3)
+        self.pre_approach_contact_steps, self.first_pre_approach_contact = 0, None
         self.perceiver.reset(self.seed)
         self.log = ForecastLog(self.skeleton.predicted, self.control_hz, self.perceiver.fps)
         self.step_index, self.phase = 0, "wait"
@@ -229,10 +297,22 @@ class HandoverTask:
         self.release_time: float | None = None
         self._touch_s = self._held_s = self._lost_s = 0.0
         self._hold_target: np.ndarray | None = None
+        self._hold_quat = np.array([1.0, 0.0, 0.0, 0.0])
         self._grasp_target: np.ndarray | None = None
         self.contact_steps, self.first_contact = 0, None
         self._human_contact_count = 0
         self.min_hand_distance = np.inf
+
+    def _start_at_ready_pose(self) -> None:
+        """Put the arm (joints and actuator targets) at the ready pose, solved by IK from the home keyframe."""
+        self.arm.reset()
+        _, quat = self.approach_rotation(np.append(self._human_xy, self.ready_point[2]))
+        command = self.arm.solve(self.ready_point, quat, gripper="open", iterations=200)
+        for name, q in zip(self.arm.arm_joints, command.joint_targets):
+            self.data.qpos[self.model.jnt_qposadr[self.model.joint(name).id]] = q
+        self.data.ctrl[:] = command.ctrl
+        mujoco.mj_forward(self.model, self.data)
+        self.arm.reset()
 
     @property
     def done(self) -> bool:
@@ -294,9 +374,12 @@ class HandoverTask:
         cfg = self.config
         object_now = self.object_point(percept.now, self._predicted_joints)
         away, quat = self.approach_rotation(object_now)
+        if self._hold_target is not None:  # the human let go: the robot has the object
+            if not self.config.carry:
+                return self._hold_target, self._hold_quat, "closed"
+            self.phase = "carry"
+            return self.goal_point + self._carry_offset, self._hold_quat, "closed"
         if self.phase == "close":
-            if self._hold_target is not None:
-                return self._hold_target, quat, "closed"
             if not (self._fingers_shut() and self._fingers_on_object() == 0):
                 return self._grasp_target, quat, "closed"
             self.phase, self._grasp_target = "wait", None  # a miss: open and start over
@@ -338,6 +421,7 @@ class HandoverTask:
         self._object_true = self.object_point(truth, self._joints)
         if self.human_holds:
             self.data.mocap_pos[self._holder] = self._object_true
+            self.data.mocap_quat[self._holder] = self._facing_robot(self._object_true)
         percept = self.perceiver(t, truth)
         self.log.add(percept)
         return percept
@@ -378,8 +462,17 @@ class HandoverTask:
     def _fingers_shut(self) -> bool:
         return bool(np.all(self.data.qpos[self._finger_qadr] < 0.1 * self.config.object_radius_m))
 
+    def _object_touches_robot(self) -> bool:
+        robot = set(self._robot_geoms.tolist())
+        return any({int(c.geom1), int(c.geom2)} & robot and self._object_geom in (c.geom1, c.geom2)
+                   for c in self.data.contact[: self.data.ncon])
+
     def _apply_rules(self, t: float) -> None:
         cfg = self.config
+        self.safety.update()
+        if self.phase in ("wait", "reach") and self._object_touches_robot():
+            self.pre_approach_contact_steps += 1
+            self.first_pre_approach_contact = self.first_pre_approach_contact or round(t, 6)
         contacts = _robot_human_contacts(self.model, self.data)
         self._human_contact_count = len(contacts)
         ee = self.data.site("ee").xpos
@@ -396,13 +489,19 @@ class HandoverTask:
                 self.data.eq_active[self._weld] = 0  # the human lets go
                 self.release_time = t
                 self._hold_target = self.data.site("ee").xpos.copy()
+                mujoco.mju_mat2Quat(self._hold_quat, self.data.site("ee").xmat)
+                self._carry_offset = self._hold_target - self.data.xpos[self._object_body]
         else:
             self._held_s = self._held_s + self.dt if both else 0.0
             self._lost_s = 0.0 if both else self._lost_s + self.dt
             if self.data.xpos[self._object_body][2] < cfg.drop_height_m or self._lost_s >= cfg.drop_after_s - 1e-9:
                 return self._finish("drop")
-            if self._held_s >= cfg.hold_s - 1e-9:
-                self.success_time = t
+            if self._held_s >= cfg.hold_s - 1e-9 and self.success_time is None:
+                self.success_time = t  # handed over
+            at_goal = np.linalg.norm(self.data.xpos[self._object_body] - self.goal_point) <= cfg.goal_tolerance_m
+            self._goal_s = self._goal_s + self.dt if (both and at_goal and self.success_time is not None) else 0.0
+            if self.success_time is not None and (not cfg.carry or self._goal_s >= cfg.goal_hold_s - 1e-9):
+                self.goal_time = t
                 return self._finish("success")
         if t >= cfg.timeout_s - 1e-9:
             self._finish("timeout")
@@ -418,10 +517,20 @@ class HandoverTask:
         """The episode's metrics (deterministic for a seed: no wall-clock times here)."""
         events = getattr(self.clip, "events", {}) or {}
         hold_start = events.get("hold_start")
+        timeout = self.config.timeout_s
         return {
             "outcome": self.outcome or "running",
             "success": self.outcome == "success",
+            "object_shape": self.object_shape,
+            "object_mass_kg": _round(self.object_mass_kg),
             "time_to_handover_s": _round(self.success_time),
+            # Failures count as the timeout, so that every episode has a value: the restricted time.
+            "time_to_handover_restricted_s": _round(timeout if self.success_time is None else self.success_time),
+            "time_to_goal_s": _round(self.goal_time if self.outcome == "success" else None),
+            "time_to_success_restricted_s": _round(self.goal_time if self.outcome == "success" else timeout),
+            "pre_approach_object_contact_steps": self.pre_approach_contact_steps,
+            "first_pre_approach_contact_s": self.first_pre_approach_contact,
+            **self.safety.summary(),
             "handover_after_hand_arrived_s": _round(None if self.success_time is None or hold_start is None
                                                     else self.success_time - hold_start),
             "release_time_s": _round(self.release_time),

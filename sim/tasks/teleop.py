@@ -9,10 +9,22 @@ retargeting (:class:`sim.retarget.AvatarRetargeter`: scaling onto the avatar's b
 The avatar needs joints the predictor does not predict (the hips): :class:`TrunkCompletion` carries them
 with the trunk (chest and shoulders) from the last frame that showed them.
 
+The link: ``latency_s`` of base latency, optionally network jitter (each frame's extra delay exponential
+with mean ``jitter_s``) behind a jitter buffer of ``jitter_buffer_s`` (frames later than the buffer are
+lost; the buffer adds to the latency the forecast must bridge) and packet loss (``packet_loss_p`` per
+frame, independent).
+
 Metrics: the avatar's keypoint sites against the true human at the same instant, scaled onto the avatar
-the same way (the reference the avatar would reach with no latency and perfect perception): mean and p95
-over time and sites, per limb; the residual lag, i.e. the time shift that best aligns the avatar with the
-true human.
+the same way (the reference the avatar would reach with no latency and perfect perception), over the
+steps after ``warmup_s`` (the start-up transient: the link's delay fills and the avatar settles):
+
+- ``tracking_error_mean_m``: mean over those steps and the error sites of each site's distance (world frame).
+- ``tracking_error_p95_m``: the 95th percentile of the same per-site, per-step distances (pooled).
+- ``tracking_error_root_relative_mean_m`` / ``_p95_m``: the same with each pose taken relative to its own
+  pelvis site (avatar sites minus the avatar's pelvis, reference minus the reference pelvis): the pose
+  error without the root's translation, which dominates on a long walk.
+- per limb, mean and p95 of its sites; the residual lag, i.e. the time shift that best aligns the avatar
+  with the true human (over all steps).
 """
 
 from __future__ import annotations
@@ -59,6 +71,11 @@ class TeleopConfig:
         avatar_offset_m: (x, y) of the avatar relative to the human [m].
         duration_s: episode length [s] (at most the clip's).
         max_lag_s: residual-lag search range, ± [s].
+        warmup_s: steps before this are left out of the tracking metrics [s] (in an episode shorter than
+            that, all but the last step).
+        jitter_s: mean of the exponential network jitter [s] (0: none).
+        jitter_buffer_s: jitter buffer [s]: frames later than this are lost; adds to the latency.
+        packet_loss_p: probability that a frame is lost on the link [-].
     """
 
     latency_s: float = 0.2
@@ -66,10 +83,16 @@ class TeleopConfig:
     avatar_offset_m: tuple[float, float] = (0.0, 1.2)
     duration_s: float = 10.0
     max_lag_s: float = 0.6
+    warmup_s: float = 1.0
+    jitter_s: float = 0.0
+    jitter_buffer_s: float = 0.0
+    packet_loss_p: float = 0.0
 
     def __post_init__(self) -> None:
         check_ranges(self, {"latency_s": (0.0, 1.0, "[s]"), "avatar_offset_m": (-10.0, 10.0, "[m]"),
-                            "duration_s": (0.1, 600.0, "[s]"), "max_lag_s": (0.0, 2.0, "[s]")})
+                            "duration_s": (0.1, 600.0, "[s]"), "max_lag_s": (0.0, 2.0, "[s]"),
+                            "warmup_s": (0.0, 60.0, "[s]"), "jitter_s": (0.0, 1.0, "[s]"),
+                            "jitter_buffer_s": (0.0, 1.0, "[s]"), "packet_loss_p": (0.0, 0.95, "[-]")})
 
 
 def _trunk_frame(points: np.ndarray) -> np.ndarray:
@@ -140,17 +163,20 @@ class TeleopTask:
         clip: the human's motion (y-up skeleton frame).
         skeleton: its skeleton (Human3.6M, 32 joints).
         perception: occlusion models; its ``delay_s`` adds to the latency.
-        predictor: "zero-velocity", "constant-velocity", "oracle" (the true motion), a shipped checkpoint
+        predictor: a baseline ("zero-velocity", "lsq-velocity", "kalman", ...), "oracle" (the true motion),
+            "oracle-now" (the true present, held), a shipped checkpoint
             name or a checkpoint file.
         config: latency, compensation, placement.
         control_hz: control rate [Hz].
         human_position: (x, y) of the human [m].
         seed: seeds the occlusion.
+        predictor_params: the baseline predictor's parameters (e.g. ``{"window": 6}`` for lsq-velocity).
     """
 
     def __init__(self, clip, skeleton: Skeleton, perception: PerceptionConfig | None = None,
                  predictor: str = "h36m-world", config: TeleopConfig | None = None, *, control_hz: float = 25.0,
-                 human_position: tuple[float, float] = (0.0, 0.0), seed: int = 0) -> None:
+                 human_position: tuple[float, float] = (0.0, 0.0), seed: int = 0,
+                 predictor_params: dict | None = None) -> None:
         perception, config = perception or PerceptionConfig(), config or TeleopConfig()
         self.config, self.clip, self.skeleton, self.control_hz = config, clip, skeleton, control_hz
         self.dt = 1.0 / control_hz
@@ -161,11 +187,11 @@ class TeleopTask:
         self._anchor = self.model.body("avatar_anchor").mocapid[0]
         self.sites = self.avatar.mapping.error_sites
         self._site_ids = [self.model.site(s).id for s in self.sites]
-        delay_steps = round((perception.delay_s + config.latency_s) * control_hz)
-        total = PerceptionConfig(**{**perception.__dict__, "delay_s": delay_steps / control_hz})
+        total = _link_perception(perception, config, control_hz)
         pipeline = build_perception(total, self.model, self.data, self.replay.layout, skeleton, self.dt, seed)
-        self.perceiver = make_perceiver(predictor, pipeline, skeleton, total.delay_s, self.replay)
-        self.lead_frames = round(total.delay_s * self.perceiver.fps) if config.compensate else 0
+        self.perceiver = make_perceiver(predictor, pipeline, skeleton, total.total_delay_s, self.replay,
+                                        params=predictor_params)
+        self.lead_frames = round(total.total_delay_s * self.perceiver.fps) if config.compensate else 0
         self.ghost_frames = self.lead_frames  # the video's prediction ghost: what drives the avatar
         self.completion = TrunkCompletion(skeleton)
         self.steps_total = int(round(min(config.duration_s, self.replay.duration) * control_hz))
@@ -250,10 +276,16 @@ class TeleopTask:
         return round(min(errors, key=errors.get) / self.control_hz, 6)
 
     def metrics(self) -> dict:
-        """The episode's tracking metrics [m], residual lag [s] and the open-loop forecast error."""
-        if not self._avatar_track:
+        """The episode's tracking metrics [m] after the warm-up, residual lag [s], open-loop forecast error."""
+        warmup = min(int(round(self.config.warmup_s * self.control_hz)), len(self._avatar_track) - 1)
+        if warmup < 0:
             return {"steps": 0}
-        err = np.linalg.norm(np.array(self._avatar_track) - np.array(self._reference_track), axis=-1)  # (T, S)
+        avatar, reference = np.array(self._avatar_track)[warmup:], np.array(self._reference_track)[warmup:]
+        err = np.linalg.norm(avatar - reference, axis=-1)  # (T, S)
+        pelvis = self.sites.index("pelvis")
+        relative = np.linalg.norm((avatar - avatar[:, pelvis: pelvis + 1])
+                                  - (reference - reference[:, pelvis: pelvis + 1]), axis=-1)
+        relative = np.delete(relative, pelvis, axis=1)  # the pelvis itself is zero by construction
         per_limb = {}
         for limb, sites in LIMB_SITES.items():
             cols = [self.sites.index(s) for s in sites if s in self.sites]
@@ -262,12 +294,25 @@ class TeleopTask:
         return {
             "tracking_error_mean_m": round(float(err.mean()), 6),
             "tracking_error_p95_m": round(float(np.percentile(err, 95)), 6),
+            "tracking_error_root_relative_mean_m": round(float(relative.mean()), 6),
+            "tracking_error_root_relative_p95_m": round(float(np.percentile(relative, 95)), 6),
+            "warmup_s": round(warmup * self.dt, 6),
             "tracking_error_per_limb": per_limb,
             "residual_lag_s": self.residual_lag_s(),
-            "latency_s": round(self.lead_frames / self.perceiver.fps, 6) if self.config.compensate else
-            round(self.perceiver.delay_s, 6),
+            "latency_s": round(self.perceiver.delay_s, 6),
             "compensated": self.config.compensate,
             "steps": self.step_index,
             "episode_s": round(self.step_index * self.dt, 6),
             **self.log.summary(),
         }
+
+
+def _link_perception(perception: PerceptionConfig, config: TeleopConfig, control_hz: float) -> PerceptionConfig:
+    """The perception chain with the teleoperation link folded in: latency and jitter buffer added to the
+    delay (rounded to control steps), the link's jitter, and its packet loss combined with frame drops."""
+    jitter = config.jitter_s or perception.jitter_s
+    buffer = (config.jitter_buffer_s if config.jitter_s else perception.jitter_buffer_s) if jitter else 0.0
+    steps = round((perception.delay_s + config.latency_s + buffer) * control_hz)
+    drop = 1.0 - (1.0 - perception.frame_drop_p) * (1.0 - config.packet_loss_p)
+    return PerceptionConfig(**{**perception.__dict__, "delay_s": max(steps / control_hz - buffer, 0.0),
+                               "jitter_s": jitter, "jitter_buffer_s": buffer, "frame_drop_p": drop})

@@ -893,8 +893,16 @@ def reach_handover(
     duration: float | None = None,
     fps: float = 25.0,
     seed: int = 0,
+    hesitation: float = 0.0,
+    hesitation_fraction: float = 0.5,
+    withdraw: bool = False,
 ) -> Clip:
     """Standing, one hand reaches a point in front of the body, holds it (a handover), and returns to rest.
+
+    With ``hesitation`` > 0 the reach stops part-way (``hesitation_fraction`` of the way) for that long, then
+    goes on to the target; with ``withdraw`` as well, the hand goes back to rest after the pause and the
+    reach starts over (an offer withdrawn and made again). Neither is in the co-training data of the shipped
+    checkpoints (:func:`handover_sequences`), so scenarios use them as held-out motion.
 
     The wrist ("RightHand"/"LeftHand" joint) follows a straight line with minimum-jerk timing, solved by
     analytic two-link IK with a seeded elbow swivel; during the hold it is on the target (exactly, up to the
@@ -912,13 +920,23 @@ def reach_handover(
         duration: clip length [s]; None ends the clip 1 s after the retract.
         fps: frame rate [Hz].
         seed: seeds the posture, idle motion, lean, elbow swivel and (if ``target`` is None) the target.
+        hesitation: pause of the reach part-way [s] (0: none).
+        hesitation_fraction: where the pause happens, as a fraction of the way to the target.
+        withdraw: after the pause, return to rest and reach again.
 
     Returns:
         The clip, with events "reach_start", "hold_start", "release", "retract_end" [s] and ``meta`` with
         "hand", "target" [m] and "swivel_deg".
     """
     _check_hand(hand)
+    if not (math.isfinite(hesitation) and hesitation >= 0) or not 0.05 <= hesitation_fraction <= 0.95:
+        raise ValueError(f"hesitation must be >= 0 [s] and hesitation_fraction in 0.05 .. 0.95, got {hesitation}, "
+                         f"{hesitation_fraction}")
     events = _handover_events(reach_start, reach_duration, hold, retract_duration, speed)
+    if hesitation > 0:  # the final reach starts later; hold and retract follow it
+        delay = hesitation + (2 * hesitation_fraction * reach_duration / speed if withdraw else 0.0)
+        events = {"reach_start": reach_start, "hesitation_start": reach_start + hesitation_fraction * reach_duration
+                  / speed, **{k: v + delay for k, v in events.items() if k != "reach_start"}}
     duration = events["retract_end"] + 1.0 if duration is None else duration
     t = _frame_times(duration, fps)
     if duration < events["retract_end"]:
@@ -928,9 +946,8 @@ def reach_handover(
     rng = np.random.default_rng(seed)
     rig = _Rig.build()
     motion = _standing(rig, times, rng)
-    s = _min_jerk((times - reach_start) / (reach_duration / speed)) - _min_jerk(
-        (times - events["release"]) / (retract_duration / speed)
-    )
+    s = _reach_fraction(times, events, reach_duration / speed, hesitation, hesitation_fraction, withdraw) - \
+        _min_jerk((times - events["release"]) / (retract_duration / speed))
     motion.spine[0] = motion.spine[0] @ _ypr(0.0, math.radians(rng.uniform(3.0, 6.0)) * s, 0.0)  # lean forward
     swivel = _SIDE_SIGN[hand] * math.radians(rng.uniform(15.0, 35.0))
     rot = _assemble(rig, motion)
@@ -944,8 +961,26 @@ def reach_handover(
         "target": goal.tolist(),
         "swivel_deg": math.degrees(abs(swivel)),
         "speed": speed,
+        "hesitation": hesitation,
+        "withdraw": withdraw,
     }
     return Clip("reach_handover", rig.skeleton, fps, rot, root, events, meta)
+
+
+def _reach_fraction(times: np.ndarray, events: dict[str, float], reach_s: float, hesitation: float,
+                    fraction: float, withdraw: bool) -> np.ndarray:
+    """(T,) fraction of the way from rest to the target, up to the hold: one minimum-jerk reach, or a reach
+    that pauses at ``fraction`` for ``hesitation`` s and goes on (or, ``withdraw``, goes back and starts over)."""
+    start = events["reach_start"]
+    if hesitation <= 0:
+        return _min_jerk((times - start) / reach_s)
+    part = fraction * reach_s
+    first = fraction * _min_jerk((times - start) / part)
+    resume = start + part + hesitation
+    if withdraw:
+        back = fraction * _min_jerk((times - resume) / part)
+        return first - back + _min_jerk((times - (resume + part)) / reach_s)
+    return first + (1.0 - fraction) * _min_jerk((times - resume) / ((1.0 - fraction) * reach_s))
 
 
 def _handover_target(
