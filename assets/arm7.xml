@@ -4,8 +4,10 @@
   Own frame: z up, the base sits on the plane z = 0; at qpos = 0 the arm points straight up.
   Chain: shoulder_pan (z) - shoulder_lift (y) - upper_arm_roll (z) - elbow (y) - forearm_roll (z)
          - wrist_pitch (y) - wrist_roll (z) - two slide fingers (finger_left_joint +y, finger_right_joint -y).
-  Lengths: base to shoulder-lift axis 0.30 m, upper arm 0.45 m, forearm 0.40 m, wrist to "ee" 0.16 m;
-  full reach from the shoulder-lift axis to "ee" about 1.01 m.
+  Lengths: base to shoulder-lift axis 0.30 m, upper arm 0.45 m, forearm 0.40 m, wrist to "ee" 0.15 m (2.5 cm short of the fingertips);
+  full reach from the shoulder-lift axis to "ee" about 1.0 m. Fingers: position actuators kp 1500 N/m
+  (about 30 N each on a 5 cm object, at most 70 N, the Panda hand's continuous grasp force) behind 300 N s/m of
+  joint damping, so they close at about 0.2 m/s instead of tunnelling through a thin object.
 
   Site "ee": the grasp point between the fingertips. Finger geoms "finger_left" / "finger_right".
   Every moving body has gravcomp="1" (the controller compensates gravity, as real arms do), so position
@@ -44,9 +46,9 @@
         <position kp="150" forcerange="-40 40"/>
       </default>
       <default class="arm7_finger">
-        <joint type="slide" damping="2.0" armature="0.01"/>
+        <joint type="slide" damping="300" armature="0.01"/>
         <geom material="arm7_finger" condim="4" friction="1.5 0.01 0.001" solimp="0.95 0.99 0.001"/>
-        <position kp="3000" forcerange="-70 70"/>
+        <position kp="1500" forcerange="-70 70"/>
       </default>
     </default>
   </default>
@@ -87,7 +89,7 @@
                   <body name="hand" pos="0 0 0.06" gravcomp="1">
                     <joint name="wrist_roll" class="arm7_small" axis="0 0 1" range="-2.96 2.96"/>
                     <geom name="palm" type="box" pos="0 0 0.025" size="0.03 0.055 0.02" mass="0.4"/>
-                    <site name="ee" pos="0 0 0.10" size="0.01" rgba="1 0.3 0.1 1" group="1"/>
+                    <site name="ee" pos="0 0 0.09" size="0.01" rgba="1 0.3 0.1 1" group="1"/>
 
                     <body name="finger_left_link" pos="0 0 0.045" gravcomp="1">
                       <joint name="finger_left_joint" class="arm7_finger" axis="0 1 0" range="0 0.04"/>

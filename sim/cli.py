@@ -79,7 +79,7 @@ def _cmd_run(args) -> None:
 
 
 def _cmd_sweep(args) -> None:
-    from sim.runner import run_sweep
+    from sim.runner import run_sweep, summary_markdown
     from sim.scenario import load_scenario, parse_scenario
 
     if args.workers < 1:
@@ -94,10 +94,7 @@ def _cmd_sweep(args) -> None:
     summary = run_sweep(data, str(args.scenario), out, workers=args.workers, backend=args.backend,
                         data_root=args.data_root)
     if summary:
-        keys = list(summary[0])
-        print("  ".join(keys))
-        for row in summary:
-            print("  ".join(str(row[k]) for k in keys))
+        print(summary_markdown(summary, scenario.scenario.task, list(scenario.sweep.grid)))
     print(f"wrote {out}/episodes.csv, summary.csv, sweep.png ({len(summary)} grid points)")
 
 

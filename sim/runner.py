@@ -31,8 +31,8 @@ from sim.tasks.handover import OUTCOMES
 
 FAILURES = tuple(o for o in OUTCOMES if o != "success")
 
-__all__ = ["run_scenario", "run_sweep", "summary_table", "cell_name", "aggregate_sweep", "compare_sweep",
-           "read_episodes"]
+__all__ = ["run_scenario", "run_sweep", "summary_table", "summary_markdown", "cell_name", "aggregate_sweep",
+           "compare_sweep", "read_episodes"]
 
 _HORIZON_COLUMN_MS = 400  # the per-step forecast error column of steps.csv
 
@@ -301,6 +301,41 @@ def _summarise(overrides: dict, cells: list[dict], scenario: Scenario) -> dict:
         if n != len(cells):
             row[f"{key}_n"] = n
     return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in row.items()}
+
+
+_TABLE_METRICS = {
+    "handover": [("success", "success_rate"), ("drop", "failure_rate.drop"), ("timeout", "failure_rate.timeout"),
+                 ("contact", "failure_rate.contact"), ("handover RMST [s]", "time_to_handover_rmst"),
+                 ("handover KM median [s]", "time_to_handover_km_median_s"),
+                 ("success time, restricted [s]", "time_to_success_restricted_s_mean"),
+                 ("min robot–human [m]", "min_robot_human_distance_m_mean"),
+                 ("SSM violation [s]", "ssm_violation_s_mean"),
+                 ("object strikes [steps]", "pre_approach_object_contact_steps_mean"),
+                 ("MPJPE 400 ms [mm]", "forecast_mm.400_mean")],
+    "teleop": [("error [m]", "tracking_error_mean_m_mean"), ("p95 [m]", "tracking_error_p95_m_mean"),
+               ("root-relative [m]", "tracking_error_root_relative_mean_m_mean"),
+               ("root-relative p95 [m]", "tracking_error_root_relative_p95_m_mean"),
+               ("residual lag [s]", "residual_lag_s_mean"), ("MPJPE 400 ms [mm]", "forecast_mm.400_mean")],
+}
+
+
+def summary_markdown(summary: list[dict], task: str, grid: list[str]) -> str:
+    """A Markdown table of a sweep's summary: the grid values, n, and the main metrics as
+    ``mean [ci95 low, ci95 high]`` (rates with their Wilson interval, the restricted mean time with its)."""
+    columns = _TABLE_METRICS[task]
+    lines = ["| " + " | ".join([*(k.split(".")[-1] for k in grid), "n", *(label for label, _ in columns)]) + " |",
+             "|" + "---|" * (len(grid) + 1 + len(columns))]
+    for row in summary:
+        cells = [str(row.get(k, "")) for k in grid] + [str(row["n"])]
+        for _, key in columns:
+            base = key[: -len("_mean")] if key.endswith("_mean") else key
+            value, low, high = row.get(key), row.get(f"{base}_ci95_low"), row.get(f"{base}_ci95_high")
+            if key == "time_to_handover_rmst":
+                value, low, high = (row.get(f"time_to_handover_rmst{s}") for s in ("_s", "_ci95_low", "_ci95_high"))
+            cells.append("—" if value in (None, "") else f"{value:.3g}" + ("" if low in (None, "") else
+                                                                             f" [{low:.3g}, {high:.3g}]"))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 # --- paired comparisons ---------------------------------------------------------------------------------

@@ -92,10 +92,13 @@ def test_object_shape_and_mass_are_drawn_from_the_seed():
 def test_the_waiting_arm_is_out_of_the_reach_path():
     for seed in range(4):
         task = _task(seed=seed)
-        _run(task)
-        assert task.metrics()["pre_approach_object_contact_steps"] == 0
-        # The ready pose is near the base: farther from the human than the offered hand comes.
-        assert np.linalg.norm(task._ready_pos[:2] - task.ready_point[:2]) < 0.02
+        records = []
+        while not task.done:
+            records.append(task.step())
+        assert np.linalg.norm(task._ready_pos - task.ready_point) < 0.02  # it starts at the ready pose
+        # While it waits, the offered object never comes near the gripper (the old ready pose was in its way).
+        waiting = [r for r in records if r.phase == "wait"]
+        assert min(np.linalg.norm(r.object_true - r.ee) for r in waiting) > 0.15
 
 
 def test_an_object_striking_the_waiting_arm_is_reported():

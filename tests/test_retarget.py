@@ -133,7 +133,7 @@ def test_arm_gripper_commands(arm_sim) -> None:
     command = ik.solve(REACHABLE_WORLD[0], gripper=0.5)
     np.testing.assert_allclose(command.gripper_targets, [0.02, 0.02])
     data.ctrl[:] = command.ctrl
-    for _ in range(250):
+    for _ in range(1000):  # the fingers are damped to close at about 0.2 m/s
         mujoco.mj_step(model, data)
     fingers = [data.qpos[model.joint(n).qposadr[0]] for n in ik.gripper_joints]
     np.testing.assert_allclose(fingers, [0.02, 0.02], atol=1e-3)

@@ -159,5 +159,7 @@ def test_sweep_seeds_option_overrides_the_scenario(tmp_path, capsys):
                     '[motion]\nname = "walk"\nduration_s = 2.0\n[sweep]\nseeds = 5\n')
     assert sim_main(["sweep", str(path), "--seeds", "2", "--out", str(tmp_path / "o")]) == 0
     assert (tmp_path / "o" / "episodes.csv").read_text().count("\n") == 3
+    table = capsys.readouterr().out
+    assert "| n | error [m] |" in table and "| 2 |" in table  # the summary as Markdown, n and intervals
     assert sim_main(["sweep", str(path), "--seeds", "0"]) == 2
     assert "--seeds must be in 1 .. 10000" in capsys.readouterr().err

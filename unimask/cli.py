@@ -43,7 +43,8 @@ def build_parser() -> CliParser:
     ev.add_argument("--dataset", choices=("h36m", "cmu", "synthetic"), default="synthetic",
                     help="h36m or cmu need --root; synthetic is the built-in motion (default)")
     ev.add_argument("--root", type=Path, help="dataset folder, e.g. ~/datasets/mocap/h3.6m/dataset")
-    ev.add_argument("--predictor", action="append", choices=("zero-velocity", "constant-velocity", "interpolation"),
+    ev.add_argument("--predictor", action="append",
+                    choices=("zero-velocity", "constant-velocity", "lsq-velocity", "kalman", "interpolation"),
                     help="baseline(s) to score (repeatable; default zero-velocity and constant-velocity)")
     ev.add_argument("--checkpoint", type=Path, help="a trained model, or the name of a shipped one")
     ev.add_argument("--task", choices=("forecast", "occluded", "completion", "inbetween"), default="forecast")

@@ -3,7 +3,9 @@
 Rules (as the established handover benchmark counts them, PROTOCOLS.md):
 
 - The human holds the object (welded to a mocap body that follows the hand) until the robot has held it
-  with both fingers for ``release_after_s``; then the human lets go (the weld is switched off).
+  with both fingers for ``release_after_s``; then the human lets go (the weld is switched off). While the
+  robot grips, the human holds the object still (people stop their hand in the transfer phase): otherwise
+  the replayed hand, which knows nothing of the robot, would drag the object through the closed fingers.
 - Handed over (``time_to_handover_s``): after the human let go, both fingers stay on the object for ``hold_s``.
 - Success: with ``carry`` (the default), the robot then carries the object to the goal (``goal_m``, away from
   the human) and holds it within ``goal_tolerance_m`` for ``goal_hold_s`` (``time_to_goal_s``); without
@@ -125,7 +127,7 @@ class HandoverConfig:
     pregrasp_m: float = 0.08
     approach_tolerance_m: float = 0.03
     grasp_distance_m: float = 0.025
-    object_offset_m: float = 0.09
+    object_offset_m: float = 0.10
     object_shape: str = "random"
     object_radius_m: float = 0.025
     object_height_m: float = 0.16
@@ -419,7 +421,7 @@ class HandoverTask:
         self.replay.set_time(t)
         truth = self.replay.joint_positions_world()
         self._object_true = self.object_point(truth, self._joints)
-        if self.human_holds:
+        if self.human_holds and self._touch_s == 0.0:  # once the robot grips, the human holds the object still
             self.data.mocap_pos[self._holder] = self._object_true
             self.data.mocap_quat[self._holder] = self._facing_robot(self._object_true)
         percept = self.perceiver(t, truth)
@@ -522,6 +524,7 @@ class HandoverTask:
             "outcome": self.outcome or "running",
             "success": self.outcome == "success",
             "object_shape": self.object_shape,
+            **_reach_description(self.clip),
             "object_mass_kg": _round(self.object_mass_kg),
             "time_to_handover_s": _round(self.success_time),
             # Failures count as the timeout, so that every episode has a value: the restricted time.
@@ -551,3 +554,14 @@ def _robot_human_contacts(model: mujoco.MjModel, data: mujoco.MjData) -> list[tu
 
 def _round(value: float | None, digits: int = 6) -> float | None:
     return None if value is None else round(float(value), digits)
+
+
+def _reach_description(clip) -> dict:
+    """How the human's reach was drawn (``reach_kind``: direct, hesitant, withdrawn; ``reach_speed``), for
+    breaking results down by motion; empty for a recorded clip."""
+    meta = getattr(clip, "meta", None) or {}
+    if "speed" not in meta:
+        return {}
+    kind = "withdrawn" if meta.get("withdraw") and meta.get("hesitation") else \
+        "hesitant" if meta.get("hesitation") else "direct"
+    return {"reach_kind": kind, "reach_speed": _round(meta["speed"])}
