@@ -116,7 +116,7 @@ def _cmd_compare(args) -> None:
             lo, hi = d["ci95"]
             interval = "n/a" if lo is None else f"{lo:+.4f} … {hi:+.4f}"
             mean = "n/a" if d["diff_mean"] is None else f"{d['diff_mean']:+.4f}"
-            print(f"  {name:<28} {mean:>9}  [{interval}]  n={d['n']}")
+            print(f"  {name:<28} {mean:>9}  [{interval}]  n={d['n']}  lower in {d['lower']}, higher in {d['higher']}")
     if args.json:
         write_json_atomic(args.json, result)
         print(f"wrote {args.json}")

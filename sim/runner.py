@@ -345,7 +345,7 @@ def compare_sweep(out_dir: str | Path, baseline: str) -> dict:
     """Paired-by-seed differences of every predictor against ``baseline`` in a finished sweep's episodes.csv.
 
     Episodes are paired when they share the seed and every other grid value; a predictor is keyed by its
-    name, followed by ``@key=value`` for the other grid values when the grid has more than the predictor.
+    name, followed by ``@section.key=value`` for the other grid values when the grid has more than the predictor.
     Returns ``{"baseline", "metrics": {metric: {predictor: {"diff_mean", "ci95": [lo, hi], "n"}}}}``.
     """
     import csv
@@ -367,13 +367,13 @@ def compare_sweep(out_dir: str | Path, baseline: str) -> dict:
     for r in rows:
         by_key.setdefault((r["predictor"], *(r[k] for k in context_keys)), {})[int(r["seed"])] = r
     result: dict[str, dict] = {}
-    for metric in ["success", *metrics]:
+    for metric in (["success"] if "success" in rows[0] else []) + metrics:
         table = {}
         for (name, *context), episodes in sorted(by_key.items()):
             if name == baseline:
                 continue
             base = by_key.get((baseline, *context), {})
-            label = name + "".join(f" @{k.split('.')[-1]}={v}" for k, v in zip(context_keys, context))
+            label = name + "".join(f" @{k}={v}" for k, v in zip(context_keys, context))
             table[label] = paired_diff({s: _number(e[metric]) for s, e in episodes.items()},
                                        {s: _number(e[metric]) for s, e in base.items()})
         result[metric] = table

@@ -66,6 +66,7 @@ class MotionConfig:
     start_s: float = 0.0
     duration_s: float = 13.5
     position: tuple[float, float] = (0.0, 0.0)
+    face_robot: bool = True
 
     def __post_init__(self) -> None:
         if self.source == "builtin" and self.name not in BUILTIN_MOTIONS:
@@ -223,7 +224,24 @@ def _h36m_motion(motion: MotionConfig, data_root: str | Path | None) -> Clip:
         raise ConfigError(f"[motion] start_s = {motion.start_s} is past the end of {path} ({clip.duration:.1f} s)")
     root = clip.root_pos[first:last].copy()
     root[:, [0, 2]] -= root[0, [0, 2]]  # start on the scenario's position, keep the height
-    return dataclasses.replace(clip, local_rot=clip.local_rot[first:last], root_pos=root)
+    clip = dataclasses.replace(clip, local_rot=clip.local_rot[first:last].copy(), root_pos=root)
+    return _facing_forward(clip) if motion.face_robot else clip
+
+
+def _facing_forward(clip: Clip) -> Clip:
+    """The clip turned about the vertical so that its first frame faces the skeleton's +z, which the scene
+    places towards the robot (the built-in motions start that way). Facing: the horizontal normal of the
+    line between the hips."""
+    sk = clip.skeleton
+    first = clip.positions()[0]
+    across = first[sk.index("LeftUpLeg")] - first[sk.index("RightUpLeg")]
+    forward = np.cross(across, [0.0, 1.0, 0.0])
+    heading = float(np.arctan2(forward[0], forward[2]))
+    c, s = np.cos(-heading), np.sin(-heading)
+    turn = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])  # rotation by -heading about y
+    local = clip.local_rot.copy()
+    local[:, 0] = turn @ local[:, 0]
+    return dataclasses.replace(clip, local_rot=local, root_pos=clip.root_pos @ turn.T)
 
 
 def build_task(scenario: Scenario, seed: int, data_root: str | Path | None = None):

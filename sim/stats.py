@@ -82,9 +82,13 @@ def censored_times(times: Sequence[float | None], tau: float) -> dict[str, float
 
 
 def paired_diff(values: dict[int, float], baseline: dict[int, float]) -> dict[str, object]:
-    """Mean of ``values[seed] - baseline[seed]`` over the seeds both have (finite), its 95 % interval and n."""
+    """Mean of ``values[seed] - baseline[seed]`` over the seeds both have (finite), its 95 % interval, n,
+    and how many of the pairs are lower and higher than the baseline (the rest are ties)."""
     seeds = sorted(s for s in values.keys() & baseline.keys()
                    if values[s] is not None and baseline[s] is not None
                    and np.isfinite(values[s]) and np.isfinite(baseline[s]))
-    mean, low, high, n = mean_ci([values[s] - baseline[s] for s in seeds])
-    return {"diff_mean": mean, "ci95": [low, high], "n": n}
+    diffs = np.array([values[s] - baseline[s] for s in seeds])
+    mean, low, high, n = mean_ci(diffs)
+    # How many pairs went each way: robust to the few censored failures that dominate a restricted mean.
+    return {"diff_mean": mean, "ci95": [low, high], "n": n, "lower": int((diffs < -1e-9).sum()),
+            "higher": int((diffs > 1e-9).sum())}

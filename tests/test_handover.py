@@ -196,11 +196,15 @@ def test_meeting_point_is_where_the_forecast_hand_comes_to_rest():
     # Reactive (no anticipation): nothing is offered yet, so no meeting point.
     reactive = _task(HandoverConfig(anticipation=False), predictor="oracle")
     assert reactive.meeting_point(_percept_with_future(reactive, shifts)) is None
-    # A forecast that never rests: the last offered frame.
+    # A forecast that never rests says nothing of where the hand stops: no guess while nothing is offered now.
     moving = np.array([towards_robot * k * 0.04 for k in range(1, 26)])
     percept = _percept_with_future(task, moving)
-    last = task.object_point(percept.future[24], task._predicted_joints)
-    assert np.allclose(task.meeting_point(percept), last)
+    assert task.meeting_point(percept) is None
+    # Offered now and still moving at the horizon: meet the object where it is now (the reactive choice).
+    offered_now = percept._replace(now=percept.future[12], future=percept.future[13:] + 0.0)
+    assert task.offered(offered_now.now)
+    now_point = task.object_point(offered_now.now, task._predicted_joints)
+    assert np.allclose(task.meeting_point(offered_now), now_point)
 
 
 def test_oracle_forecast_is_the_truth_and_anticipation_hands_over_sooner():

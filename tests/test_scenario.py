@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sim.cli import main
@@ -80,6 +81,10 @@ def test_sweep_runs_cells_resumes_and_aggregates(tmp_path):
                 "sweep": {"seeds": 2, "grid": {"perception.burst_p": [0.0, 0.3]}}}
     ran = []
     summary = run_sweep(scenario, "s.toml", tmp_path, workers=1, on_cell=ran.append)
+    from sim.runner import compare_sweep
+
+    paired = compare_sweep(tmp_path, "zero-velocity")["metrics"]  # a teleop sweep: no success column
+    assert "success" not in paired and paired["tracking_error_mean_m"] == {}  # one predictor: nothing to pair
     assert len(ran) == 4 and len(summary) == 2 and {r["n"] for r in summary} == {2}
     assert (tmp_path / "episodes.csv").read_text().count("\n") == 5 and (tmp_path / "sweep.png").is_file()
     for row in summary:  # every metric with its interval
@@ -163,3 +168,22 @@ def test_sweep_seeds_option_overrides_the_scenario(tmp_path, capsys):
     assert "| n | error [m] |" in table and "| 2 |" in table  # the summary as Markdown, n and intervals
     assert sim_main(["sweep", str(path), "--seeds", "0"]) == 2
     assert "--seeds must be in 1 .. 10000" in capsys.readouterr().err
+
+
+def test_a_recorded_clip_is_turned_to_face_the_robot():
+    import dataclasses
+
+    from sim.scenario import _facing_forward
+    from unimask.data.synthetic import walk
+
+    clip = walk(2.0, seed=0)
+    c, s = np.cos(1.1), np.sin(1.1)
+    turn = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    local = clip.local_rot.copy()
+    local[:, 0] = turn @ local[:, 0]
+    turned = dataclasses.replace(clip, local_rot=local, root_pos=clip.root_pos @ turn.T)
+    back = _facing_forward(turned).positions()
+    assert np.allclose(back, _facing_forward(clip).positions(), atol=1e-9)  # the heading is undone
+    sk = clip.skeleton
+    forward = np.cross(back[0, sk.index("LeftUpLeg")] - back[0, sk.index("RightUpLeg")], [0.0, 1.0, 0.0])
+    assert forward[2] > 0.99 * np.linalg.norm(forward)  # facing +z, which the scene turns towards the robot

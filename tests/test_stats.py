@@ -44,5 +44,6 @@ def test_censored_times_count_failures_at_the_horizon():
 def test_paired_diff_uses_only_common_seeds():
     d = paired_diff({0: 1.0, 1: 2.0, 2: 4.0, 3: None}, {0: 0.5, 1: 1.0, 2: 3.0, 5: 9.0})
     assert d["n"] == 3 and d["diff_mean"] == pytest.approx((0.5 + 1.0 + 1.0) / 3)
+    assert (d["lower"], d["higher"]) == (0, 3)
     low, high = d["ci95"]
     assert low <= d["diff_mean"] <= high

@@ -33,8 +33,8 @@ from the robot's side with its fingers closing sideways:
   towards the robot) now or, anticipating, in any forecast frame up to ``lookahead_s`` ahead;
 - "reach": go to the pre-grasp point ``pregrasp_m`` in front of the object at the *meeting point*, where
   the offered hand comes to rest. Without anticipation that is where the object is now; with it, the
-  first forecast frame up to ``lookahead_s`` at which the object is slower than ``rest_speed_mps`` (or the
-  last offered frame, the hand still moving at the horizon);
+  first forecast frame up to ``lookahead_s`` at which the object is slower than ``rest_speed_mps`` (when
+  none is, where the object is now: the forecast does not say where the hand will stop);
 - "approach": once at the pre-grasp point of the object's current estimate, move in onto it;
 - "close": within ``grasp_distance_m``, close the gripper and hold still; a miss (fingers shut on nothing)
   opens the gripper and goes back to "reach";
@@ -353,23 +353,25 @@ class HandoverTask:
 
         The handover happens where the hand comes to rest: the first frame, of the reconstruction and (when
         anticipating) the forecast up to ``lookahead_s``, at which the hand is offered and the object moves
-        slower than ``rest_speed_mps``; failing that, the last offered frame (the hand is still moving).
+        slower than ``rest_speed_mps``. When no frame rests (the forecast says the hand is still moving a
+        second ahead), the forecast does not say where the hand will stop, so the robot does not guess: the
+        present object point if the hand is offered now (what the reactive robot does), else None. Taking
+        the last extrapolated frame instead sent velocity extrapolators (whose forecasts never rest) far past
+        the real meeting point.
         """
         cfg = self.config
         frames = [percept.now]
         if cfg.anticipation:
             frames += list(percept.future[: self.lookahead_frames])
         points = [self.object_point(pose, self._predicted_joints) for pose in frames]
-        meeting = None
         for k, (pose, point) in enumerate(zip(frames, points)):
             if not self.offered(pose):
                 continue
-            meeting = point
             # Speed over the step to the next frame (from the previous one at the last frame; 0 for one frame).
             other = points[k + 1] if k + 1 < len(points) else points[max(k - 1, 0)]
             if np.linalg.norm(other - point) * self.perceiver.fps < cfg.rest_speed_mps:
-                break
-        return meeting
+                return point
+        return points[0] if self.offered(frames[0]) else None
 
     def policy(self, percept: Percept, ee: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
         """The built-in policy: (end-effector target [m], gripper quaternion, gripper command)."""
