@@ -1,4 +1,4 @@
-"""Command line: ``unimask-sim run | sweep | compare | bench | human``.
+"""Command line: ``unimask-sim run | sweep | compare | bench | robot | human``.
 
 Bad arguments and bad input exit with status 2 and one line on stderr (as ``unimask``).
 """
@@ -45,6 +45,11 @@ def build_parser() -> CliParser:
                     help="zero-velocity, constant-velocity, a shipped checkpoint name or a checkpoint file")
     be.add_argument("--steps", type=int, default=250)
     be.add_argument("--json", type=Path, help="write the results here")
+    ro = sub.add_parser("robot", help="built-in robot models")
+    ro_sub = ro.add_subparsers(dest="robot_command", required=True, parser_class=CliParser)
+    ex = ro_sub.add_parser("export", help="write a built-in robot as MJCF")
+    ex.add_argument("robot", choices=("panda",), help="the built-in robot")
+    ex.add_argument("--out", type=Path, required=True, help="XML file to write")
     hu = sub.add_parser("human", help="build the MJCF human of a skeleton and export it as XML")
     hu.add_argument("--skeleton", choices=("h36m", "cmu"), default="h36m")
     hu.add_argument("--bvh", type=Path, help="take the skeleton from this BVH file instead")
@@ -131,6 +136,20 @@ def _cmd_bench(args) -> None:
         write_json_atomic(args.json, result)
 
 
+def _cmd_robot(args) -> None:
+    from sim.panda import panda_xml
+
+    write_text_atomic(args.out, panda_xml())
+    print(f"wrote {args.out} (Franka Emika Panda, built from its published kinematics and limits)")
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
 def _cmd_human(args) -> None:
     from sim.human import build_human_spec, export_xml
     from unimask.skeleton import cmu_skeleton, h36m_skeleton
@@ -141,15 +160,12 @@ def _cmd_human(args) -> None:
         skeleton = read_bvh(args.bvh).skeleton
     else:
         skeleton = h36m_skeleton(32) if args.skeleton == "h36m" else cmu_skeleton(38)
-    xml = export_xml(build_human_spec(skeleton))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(f".{args.out.name}.tmp")
-    tmp.write_text(xml)
-    tmp.replace(args.out)
+    write_text_atomic(args.out, export_xml(build_human_spec(skeleton)))
     print(f"wrote {args.out} ({skeleton.num_joints} joints)")
 
 
-COMMANDS = {"run": _cmd_run, "sweep": _cmd_sweep, "compare": _cmd_compare, "bench": _cmd_bench, "human": _cmd_human}
+COMMANDS = {"run": _cmd_run, "sweep": _cmd_sweep, "compare": _cmd_compare, "bench": _cmd_bench, "robot": _cmd_robot,
+            "human": _cmd_human}
 
 
 def main(argv: list[str] | None = None) -> int:

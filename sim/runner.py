@@ -323,7 +323,7 @@ def summary_markdown(summary: list[dict], task: str, grid: list[str]) -> str:
     """A Markdown table of a sweep's summary: the grid values, n, and the main metrics as
     ``mean [ci95 low, ci95 high]`` (rates with their Wilson interval, the restricted mean time with its)."""
     columns = _TABLE_METRICS[task]
-    lines = ["| " + " | ".join([*(k.split(".")[-1] for k in grid), "n", *(label for label, _ in columns)]) + " |",
+    lines = ["| " + " | ".join([*grid, "n", *(label for label, _ in columns)]) + " |",
              "|" + "---|" * (len(grid) + 1 + len(columns))]
     for row in summary:
         cells = [str(row.get(k, "")) for k in grid] + [str(row["n"])]
