@@ -135,10 +135,13 @@ def summary_table(metrics: dict) -> str:
     else:
         keys = ("tracking_error_mean_m", "tracking_error_p95_m", "tracking_error_root_relative_mean_m",
                 "tracking_error_root_relative_p95_m", "residual_lag_s", "latency_s", "warmup_s", "episode_s")
-    lines += [f"  {k:<32} {metrics.get(k)}" for k in keys]
-    lines.append(f"  {'reconstruction_mm':<32} {metrics.get('reconstruction_mm')}")
+    def show(value):
+        return f"{value:.4g}" if isinstance(value, float) else value
+
+    lines += [f"  {k:<34} {show(metrics.get(k))}" for k in keys]
+    lines.append(f"  {'reconstruction_mm':<34} {show(metrics.get('reconstruction_mm'))}")
     forecast = metrics.get("forecast_mm", {})
-    lines.append(f"  {'forecast_mm (80…1000 ms)':<32} " + " ".join(f"{v}" for v in forecast.values()))
+    lines.append(f"  {'forecast_mm (80…1000 ms)':<34} " + " ".join(f"{show(v)}" for v in forecast.values()))
     return "\n".join(lines)
 
 
