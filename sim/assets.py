@@ -33,12 +33,16 @@ the mocap body "avatar_anchor").
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 
 __all__ = [
+    "ARM7",
     "ASSETS_DIR",
+    "ROBOT_ADAPTERS",
+    "RobotAdapter",
     "ROBOTS",
     "arm_spec",
     "asset_path",
@@ -49,6 +53,30 @@ __all__ = [
 ]
 
 ASSETS_DIR = Path(__file__).resolve().parents[1] / "assets"
+
+
+@dataclass(frozen=True)
+class RobotAdapter:
+    """The parts of a manipulator a task uses, by name: the tasks never name a robot's parts themselves.
+
+    Attributes:
+        robot: the robot in :func:`load_scene_spec`.
+        base_body: the body at the robot's base (its subtree is the robot: safety, contacts, line of sight).
+        ee_site: the grasp point between the fingers, the IK target.
+        finger_geoms: the geoms whose contact with an object counts as holding it.
+        finger_joints: the slide joints of the fingers (their mean opening is reported).
+    """
+
+    robot: str
+    base_body: str
+    ee_site: str
+    finger_geoms: tuple[str, ...]
+    finger_joints: tuple[str, ...]
+
+
+ARM7 = RobotAdapter("arm7", "arm_base", "ee", ("finger_left", "finger_right"),
+                    ("finger_left_joint", "finger_right_joint"))
+ROBOT_ADAPTERS = {"arm7": ARM7}
 ROBOTS = ("arm7", "avatar")
 _FILES = {"scene": "scene.xml", "arm7": "arm7.xml", "avatar": "avatar.xml"}
 _MOUNT_FRAME = {"arm7": "robot_mount", "avatar": None}  # None: the world origin

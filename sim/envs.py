@@ -128,7 +128,8 @@ class HandoverEnv(_TestbedEnv):
 
     def _robot_state(self) -> np.ndarray:
         data = self.task.data
-        return np.concatenate([data.qpos[self._arm_qadr], data.qpos[self._grip_qadr], data.site("ee").xpos])
+        ee = data.site(self.task.robot.ee_site).xpos
+        return np.concatenate([data.qpos[self._arm_qadr], data.qpos[self._grip_qadr], ee])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -157,7 +158,7 @@ class HandoverEnv(_TestbedEnv):
         terminated = task.done
         if not terminated:
             self._push(task.perceive())
-        distance = float(np.linalg.norm(task.data.site("ee").xpos - task._object_true))
+        distance = float(np.linalg.norm(task.data.site(task.robot.ee_site).xpos - task._object_true))
         terms = {"distance": -distance, "success": 10.0 if task.outcome == "success" else 0.0,
                  "failure": -10.0 if task.outcome in ("contact", "drop", "timeout") else 0.0}
         info = {"reward_terms": terms, "outcome": task.outcome, "distance_m": distance}

@@ -215,3 +215,15 @@ def test_oracle_forecast_is_the_truth_and_anticipation_hands_over_sooner():
     assert a["success"] and r["success"]
     assert a["reconstruction_mm"] < 0.1 and max(a["forecast_mm"].values()) < 0.1
     assert a["time_to_handover_s"] <= r["time_to_handover_s"] - 0.2
+
+
+def test_the_task_names_robot_parts_only_through_the_adapter():
+    import dataclasses
+
+    from sim.assets import ARM7
+
+    clip = reach_handover(duration=13.5, seed=0)
+    with pytest.raises(ValueError, match="no site 'tool0'; sites: .*ee"):  # the adapter's name is the one used
+        HandoverTask(clip, clip.skeleton, CLEAN, "zero-velocity", robot=dataclasses.replace(ARM7, ee_site="tool0"))
+    task = HandoverTask(clip, clip.skeleton, CLEAN, "zero-velocity", robot=ARM7)
+    assert task.robot is ARM7 and len(task._robot_geoms) > 5

@@ -53,6 +53,7 @@ from typing import Literal, NamedTuple
 import mujoco
 import numpy as np
 
+from sim.assets import ARM7, RobotAdapter
 from sim.human import human_contacts
 from sim.retarget import ArmRetargeter
 from sim.safety import SafetyMonitor, SsmParameters, subtree_geoms
@@ -71,7 +72,6 @@ __all__ = ["OUTCOMES", "HandoverConfig", "HandoverStep", "HandoverTask"]
 
 OUTCOMES = ("success", "contact", "drop", "timeout")
 OBJECT_SHAPES = ("cylinder", "box", "capsule")
-_FINGERS = ("finger_left", "finger_right")
 _UP = np.array([0.0, 0.0, 1.0])
 
 
@@ -186,13 +186,15 @@ class HandoverTask:
         human_position: (x, y) of the human [m]; it faces +x, the arm.
         seed: seeds the occlusion.
         predictor_params: the baseline predictor's parameters (e.g. ``{"window": 6}`` for lsq-velocity).
+        robot: the manipulator and the names of its parts (:class:`sim.assets.RobotAdapter`).
     """
 
     def __init__(self, clip, skeleton: Skeleton, perception: PerceptionConfig | None = None,
                  predictor: str = "h36m-world", config: HandoverConfig | None = None, *,
                  control_hz: float = 25.0, human_position: tuple[float, float] = (0.0, 0.0), seed: int = 0,
-                 predictor_params: dict | None = None) -> None:
+                 predictor_params: dict | None = None, robot: RobotAdapter = ARM7) -> None:
         perception, config = perception or PerceptionConfig(), config or HandoverConfig()
+        self.robot = robot
         self.config, self.clip, self.skeleton, self.control_hz = config, clip, skeleton, control_hz
         self.dt = 1.0 / control_hz
         side = config.hand.capitalize()
@@ -203,23 +205,23 @@ class HandoverTask:
         self.object_shape = config.object_shape if config.object_shape != "random" else \
             OBJECT_SHAPES[int(draw.integers(len(OBJECT_SHAPES)))]
         self.object_mass_kg = float(draw.uniform(*config.object_mass_kg))
-        scene = build_scene("arm7", skeleton, clip, human_position=human_position, extend=self._add_object)
+        scene = build_scene(robot.robot, skeleton, clip, human_position=human_position, extend=self._add_object)
         self.model, self.data, self.replay = scene
         self.substeps = max(1, round(self.dt / self.model.opt.timestep))
-        self.arm = ArmRetargeter(self.model, self.data)
+        self.arm = ArmRetargeter(self.model, self.data, robot.ee_site)
         self._object_body = self.model.body("handover_object").id
         self._object_geom = self.model.geom("handover_object").id
-        self._finger_geoms = [self.model.geom(name).id for name in _FINGERS]
-        self._finger_qadr = [self.model.jnt_qposadr[self.model.joint(f"{n}_joint").id] for n in _FINGERS]
+        self._finger_geoms = [self.model.geom(name).id for name in robot.finger_geoms]
+        self._finger_qadr = [self.model.jnt_qposadr[self.model.joint(name).id] for name in robot.finger_joints]
         self._weld = self.model.equality("handover_grip").id
         self._holder = self.model.body_mocapid[self.model.body("handover_holder").id]
         self._object_qadr = self.model.jnt_qposadr[self.model.body_jntadr[self._object_body]]
-        self._robot_base_xy = self.model.body("arm_base").pos[:2].copy()
-        self._robot_geoms = subtree_geoms(self.model, "arm_base")
+        self._robot_base_xy = self.model.body(robot.base_body).pos[:2].copy()
+        self._robot_geoms = subtree_geoms(self.model, robot.base_body)
         human_geoms = [g for g in range(self.model.ngeom) if self.model.geom(g).name.startswith("human/")]
         self.safety = SafetyMonitor(self.model, self.data, self._robot_geoms, human_geoms, self.dt, config.ssm)
         self._chest = predicted.index(skeleton.index("Spine1"))
-        base = self.model.body("arm_base").pos
+        base = self.model.body(robot.base_body).pos
         self._human_xy = np.asarray(human_position, float)
         towards = np.append(self._human_xy - self._robot_base_xy, 0.0)
         towards /= max(np.linalg.norm(towards), 1e-9)
@@ -284,7 +286,7 @@ class HandoverTask:
         self.data.eq_active[self._weld] = 1
         mujoco.mj_forward(self.model, self.data)
         self._start_at_ready_pose()
-        self._ready_pos = self.data.site("ee").xpos.copy()
+        self._ready_pos = self.data.site(self.robot.ee_site).xpos.copy()
         self._setpoint = self._ready_pos.copy()
         self.safety.reset()
         self.goal_time: float | None = None
@@ -442,7 +444,7 @@ class HandoverTask:
         """One control step with the built-in policy."""
         percept = self.perceive()
         start = time.perf_counter()
-        ee = self.data.site("ee").xpos.copy()
+        ee = self.data.site(self.robot.ee_site).xpos.copy()
         target, quat, gripper = self.policy(percept, ee)
         command = self.arm.solve(self.limit_speed(target), quat, gripper=gripper)
         plan_ms = (time.perf_counter() - start) * 1e3
@@ -450,7 +452,7 @@ class HandoverTask:
         return HandoverStep(
             percept.t, self.phase, percept, self._object_true.copy(),
             self.object_point(percept.now, self._predicted_joints), command.target_pos_world,
-            self.data.site("ee").xpos.copy(), float(np.mean(self.data.qpos[self._finger_qadr])),
+            self.data.site(self.robot.ee_site).xpos.copy(), float(np.mean(self.data.qpos[self._finger_qadr])),
             self._fingers_on_object(), self.human_holds, self._human_contact_count, plan_ms)
 
     # -- rules --
@@ -479,7 +481,7 @@ class HandoverTask:
             self.first_pre_approach_contact = self.first_pre_approach_contact or round(t, 6)
         contacts = _robot_human_contacts(self.model, self.data)
         self._human_contact_count = len(contacts)
-        ee = self.data.site("ee").xpos
+        ee = self.data.site(self.robot.ee_site).xpos
         hand_end = self.data.xpos[self.replay.layout.body_ids[list(self._joints.values())[1]]]
         self.min_hand_distance = min(self.min_hand_distance, float(np.linalg.norm(ee - hand_end)))
         if contacts:
@@ -492,8 +494,8 @@ class HandoverTask:
             if self._touch_s >= cfg.release_after_s - 1e-9:
                 self.data.eq_active[self._weld] = 0  # the human lets go
                 self.release_time = t
-                self._hold_target = self.data.site("ee").xpos.copy()
-                mujoco.mju_mat2Quat(self._hold_quat, self.data.site("ee").xmat)
+                self._hold_target = self.data.site(self.robot.ee_site).xpos.copy()
+                mujoco.mju_mat2Quat(self._hold_quat, self.data.site(self.robot.ee_site).xmat)
                 self._carry_offset = self._hold_target - self.data.xpos[self._object_body]
         else:
             self._held_s = self._held_s + self.dt if both else 0.0
