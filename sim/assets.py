@@ -40,6 +40,7 @@ import mujoco
 
 __all__ = [
     "ARM7",
+    "PANDA",
     "ASSETS_DIR",
     "ROBOT_ADAPTERS",
     "RobotAdapter",
@@ -76,10 +77,12 @@ class RobotAdapter:
 
 ARM7 = RobotAdapter("arm7", "arm_base", "ee", ("finger_left", "finger_right"),
                     ("finger_left_joint", "finger_right_joint"))
-ROBOT_ADAPTERS = {"arm7": ARM7}
-ROBOTS = ("arm7", "avatar")
+PANDA = RobotAdapter("panda", "link0", "grasp", ("left_finger_pad", "right_finger_pad"),
+                     ("finger_joint1", "finger_joint2"))
+ROBOT_ADAPTERS = {"arm7": ARM7, "panda": PANDA}
+ROBOTS = ("arm7", "panda", "avatar")
 _FILES = {"scene": "scene.xml", "arm7": "arm7.xml", "avatar": "avatar.xml"}
-_MOUNT_FRAME = {"arm7": "robot_mount", "avatar": None}  # None: the world origin
+_MOUNT_FRAME = {"arm7": "robot_mount", "panda": "robot_mount", "avatar": None}  # None: the world origin
 # Top-level sections whose children are appended when a robot document is merged into the scene.
 _MERGED_SECTIONS = ("asset", "default", "contact", "equality", "tendon", "actuator", "sensor", "keyframe")
 
@@ -106,12 +109,16 @@ def avatar_spec() -> mujoco.MjSpec:
 
 
 def robot_spec(robot: str) -> mujoco.MjSpec:
-    """A robot alone by name ("arm7" or "avatar"), as a fresh spec.
+    """A robot alone by name ("arm7", "panda" or "avatar"), as a fresh spec.
 
     Raises:
         ValueError: for an unknown robot (the message lists the valid ones).
     """
     _check_robot(robot)
+    if robot == "panda":
+        from sim.panda import build_panda_spec
+
+        return build_panda_spec()
     return mujoco.MjSpec.from_file(str(asset_path(robot)))
 
 
@@ -120,7 +127,7 @@ def scene_xml(robot: str | None = "arm7") -> str:
     scene = ET.parse(asset_path("scene")).getroot()
     if robot is not None:
         _check_robot(robot)
-        _merge_robot(scene, ET.parse(asset_path(robot)).getroot(), _MOUNT_FRAME[robot])
+        _merge_robot(scene, _robot_document(robot), _MOUNT_FRAME[robot])
     return ET.tostring(scene, encoding="unicode")
 
 
@@ -139,6 +146,15 @@ def load_scene_spec(robot: str | None = "arm7") -> mujoco.MjSpec:
     spec = mujoco.MjSpec.from_string(scene_xml(robot))
     spec.modelname = "testbed" if robot is None else f"testbed_{robot}"
     return spec
+
+
+def _robot_document(robot: str) -> ET.Element:
+    """The robot's MJCF document: a file in assets/, or the Panda built from its published kinematics."""
+    if robot == "panda":
+        from sim.panda import panda_xml
+
+        return ET.fromstring(panda_xml())
+    return ET.parse(asset_path(robot)).getroot()
 
 
 def _check_robot(robot: str) -> None:

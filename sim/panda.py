@@ -25,13 +25,14 @@ import math
 import mujoco
 import numpy as np
 
-__all__ = ["PANDA_DH", "PANDA_LIMITS", "PANDA_TCP_M", "build_panda_spec", "panda_xml"]
+__all__ = ["PANDA_DH", "PANDA_HOME", "PANDA_LIMITS", "PANDA_TCP_M", "build_panda_spec", "panda_xml"]
 
 # (a, d, alpha) per joint 1..7 and the flange [m, m, rad] (Franka's published modified-DH table).
 PANDA_DH = ((0.0, 0.333, 0.0), (0.0, 0.0, -math.pi / 2), (0.0, 0.316, math.pi / 2), (0.0825, 0.0, math.pi / 2),
             (-0.0825, 0.384, -math.pi / 2), (0.0, 0.0, math.pi / 2), (0.088, 0.0, math.pi / 2))
 PANDA_FLANGE_D = 0.107
 PANDA_TCP_M = 0.1034  # fingertip centre beyond the flange
+PANDA_HOME = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)  # the usual ready pose [rad]
 # (lower, upper) [rad], velocity [rad/s], torque [N m] per joint.
 PANDA_LIMITS = (((-2.8973, 2.8973), 2.1750, 87.0), ((-1.7628, 1.7628), 2.1750, 87.0),
                 ((-2.8973, 2.8973), 2.1750, 87.0), ((-3.0718, -0.0698), 2.1750, 87.0),
@@ -40,7 +41,7 @@ PANDA_LIMITS = (((-2.8973, 2.8973), 2.1750, 87.0), ((-1.7628, 1.7628), 2.1750, 8
 _LINK_MASS_KG = (4.97, 0.65, 3.23, 3.59, 1.23, 1.67, 0.74)  # approximate published link masses
 _HAND_MASS_KG, _FINGER_MASS_KG = 0.73, 0.015
 _KP = (2000.0, 2000.0, 2000.0, 2000.0, 500.0, 500.0, 500.0)  # position servo gains [N m / rad]
-_FINGER_KP, _FINGER_FORCE_N = 1500.0, 70.0  # 70 N: the hand's continuous grasp force
+_FINGER_KP, _FINGER_FORCE_N = 3000.0, 70.0  # about 60 N on a 5 cm object; 70 N: the continuous grasp force
 _FINGER_BASE_M = 0.0584  # finger joint origins below the hand frame
 
 
@@ -85,6 +86,7 @@ def build_panda_spec(name_prefix: str = "") -> mujoco.MjSpec:
         parent = body
     _add_hand(spec, parent, p)
     _exclude_neighbours(spec, p)
+    spec.add_key(name=f"{p}home", qpos=list(PANDA_HOME) + [0.04, 0.04], ctrl=list(PANDA_HOME) + [0.04])
     return spec
 
 
@@ -106,13 +108,16 @@ def _add_hand(spec: mujoco.MjSpec, link7, p: str) -> None:
     hand.add_geom(name=f"{p}hand_c", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0, 0, 0.03], size=[0.03, 0.1, 0.03],
                   mass=_HAND_MASS_KG, group=1, contype=1, conaffinity=3, rgba=[0.92, 0.92, 0.92, 1.0])
     hand.add_site(name=f"{p}tcp", pos=[0, 0, PANDA_TCP_M], size=[0.01, 0, 0], group=1)
+    # The grasp point: the middle of the finger pads (the tasks' "ee"), 2.5 cm short of the fingertips.
+    hand.add_site(name=f"{p}grasp", pos=[0, 0, _FINGER_BASE_M + 0.03], size=[0.01, 0, 0], group=1)
     for side, sign, joint in (("left", 1.0, "finger_joint1"), ("right", -1.0, "finger_joint2")):
         finger = hand.add_body(name=f"{p}{side}_finger", pos=[0, 0, _FINGER_BASE_M], gravcomp=1)
         finger.add_joint(name=f"{p}{joint}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, sign, 0], range=[0, 0.04],
                          armature=0.01, damping=300.0)
         finger.add_geom(name=f"{p}{side}_finger_pad", type=mujoco.mjtGeom.mjGEOM_BOX,
-                        pos=[0, sign * 0.01, 0.0275], size=[0.01, 0.006, 0.0275], mass=_FINGER_MASS_KG, group=1,
-                        contype=1, conaffinity=3, condim=4, friction=[1.5, 0.01, 0.001], rgba=[0.2, 0.2, 0.2, 1])
+                        pos=[0, sign * 0.012, 0.0275], size=[0.012, 0.008, 0.0275], mass=_FINGER_MASS_KG, group=1,
+                        contype=1, conaffinity=3, condim=4, friction=[1.5, 0.01, 0.001], solimp=[0.95, 0.99, 0.001, 0.5, 2],
+                        rgba=[0.2, 0.2, 0.2, 1])
     spec.add_equality(name=f"{p}finger_coupling", type=mujoco.mjtEq.mjEQ_JOINT, name1=f"{p}finger_joint2",
                       name2=f"{p}finger_joint1", data=[0, 1, 0, 0, 0] + [0] * 7)
     spec.add_actuator(name=f"{p}gripper", target=f"{p}finger_joint1", trntype=mujoco.mjtTrn.mjTRN_JOINT,

@@ -110,6 +110,12 @@ def _chain_joints(model: mujoco.MjModel, body_id: int) -> list[int]:
     return joints
 
 
+def _actuated_joints(model: mujoco.MjModel) -> set[int]:
+    """Ids of the joints that an actuator drives directly (trntype joint)."""
+    return {int(model.actuator_trnid[a, 0]) for a in range(model.nu)
+            if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT}
+
+
 def _joint_actuators(model: mujoco.MjModel, joint_ids: Sequence[int]) -> list[int]:
     """For each joint, the actuator that drives it directly (trntype joint); ValueError if one has none."""
     by_joint = {
@@ -365,7 +371,14 @@ class ArmRetargeter:
         self.gripper_joints = tuple(ik.joint(j).name for j in grip)
         self._arm_qadr = ik.jnt_qposadr[chain]
         self._arm_act = _joint_actuators(model, [model.joint(n).id for n in self.arm_joints])
-        self._grip_act = _joint_actuators(model, [model.joint(n).id for n in self.gripper_joints])
+        # A coupled gripper (one actuator, the other finger following through an equality) drives only the
+        # finger joints that have an actuator of their own.
+        grip_ids = [model.joint(n).id for n in self.gripper_joints]
+        driven = [i for i, j in enumerate(grip_ids) if j in _actuated_joints(model)]
+        if grip_ids and not driven:
+            raise ValueError(f"gripper joints without a joint actuator: {', '.join(self.gripper_joints)}")
+        self._grip_driven = np.array(driven, dtype=int)
+        self._grip_act = _joint_actuators(model, [grip_ids[i] for i in driven])
         self._grip_range = ik.jnt_range[grip].copy()
         self.iterations, self.position_tolerance, self.damping = iterations, position_tolerance, damping
         self.orientation_tolerance = orientation_tolerance
@@ -453,7 +466,7 @@ class ArmRetargeter:
                          self.iterations if iterations is None else iterations, self.damping, self._converged, 1e-7)
         joint_targets = self.configuration.q[self._arm_qadr]
         ctrl = _ctrl_for(self.model, _ctrl_for(self.model, self.data.ctrl, self._arm_act, joint_targets),
-                         self._grip_act, gripper_targets)
+                         self._grip_act, gripper_targets[self._grip_driven])
         return ArmCommand(joint_targets, gripper_targets, ctrl, target, clamped, self._position_error(), steps)
 
     def gripper_targets(self, gripper: str | float) -> np.ndarray:

@@ -10,6 +10,7 @@ keys, types, defaults and ranges is ``docs/scenarios.md``):
 - ``[perception]``: :class:`sim.tasks.common.PerceptionConfig`.
 - ``[predictor]``: ``name`` (a baseline, a shipped checkpoint or a checkpoint file).
 - ``[handover]``: :class:`sim.tasks.handover.HandoverConfig`; ``[teleop]``: :class:`sim.tasks.teleop.TeleopConfig`.
+- ``[robot]``: ``name``, the handover's manipulator ("arm7", the default, or "panda").
 - ``[sweep]``: ``seeds`` (how many, from ``scenario.seed`` on) and ``grid``, a table of dotted keys to
   lists of values, e.g. ``"perception.burst_p" = [0.0, 0.3]``.
 
@@ -96,6 +97,19 @@ class PredictorConfig:
 
 
 @dataclass(frozen=True)
+class RobotConfig:
+    """The handover's manipulator: a built-in robot by name (its adapter in :data:`sim.assets.ROBOT_ADAPTERS`)."""
+
+    name: str = "arm7"
+
+    def __post_init__(self) -> None:
+        from sim.assets import ROBOT_ADAPTERS
+
+        if self.name not in ROBOT_ADAPTERS:
+            raise ValueError(f"name must be one of {', '.join(ROBOT_ADAPTERS)}, got {self.name!r}")
+
+
+@dataclass(frozen=True)
 class SweepConfig:
     seeds: int = 1
     grid: dict[str, list] = field(default_factory=dict)
@@ -115,6 +129,7 @@ class Scenario:
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     predictor: PredictorConfig = field(default_factory=PredictorConfig)
     handover: HandoverConfig = field(default_factory=HandoverConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
     teleop: TeleopConfig = field(default_factory=TeleopConfig)
     sweep: SweepConfig = field(default_factory=SweepConfig)
 
@@ -123,7 +138,7 @@ class Scenario:
         return self.scenario.name
 
 
-_OVERRIDABLE = ("motion", "perception", "predictor", "handover", "teleop", "scenario")
+_OVERRIDABLE = ("motion", "perception", "predictor", "handover", "teleop", "scenario", "robot")
 
 
 def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = None) -> tuple[Scenario, dict]:
@@ -253,6 +268,8 @@ def build_task(scenario: Scenario, seed: int, data_root: str | Path | None = Non
     kwargs = {"control_hz": scenario.scenario.control_hz, "human_position": scenario.motion.position, "seed": seed,
               "predictor_params": dict(scenario.predictor.params)}
     if scenario.scenario.task == "handover":
+        from sim.assets import ROBOT_ADAPTERS
+
         return HandoverTask(clip, clip.skeleton, scenario.perception, scenario.predictor.name, scenario.handover,
-                            **kwargs)
+                            robot=ROBOT_ADAPTERS[scenario.robot.name], **kwargs)
     return TeleopTask(clip, clip.skeleton, scenario.perception, scenario.predictor.name, scenario.teleop, **kwargs)

@@ -132,14 +132,14 @@ def test_avatar_sites_size_and_actuators() -> None:
 
 @pytest.mark.parametrize("bad", ["ur5", "Avatar", ""])
 def test_unknown_robot_lists_valid_names(bad: str) -> None:
-    with pytest.raises(ValueError, match="arm7, avatar"):
+    with pytest.raises(ValueError, match="arm7, panda, avatar"):
         load_scene_spec(bad)
-    with pytest.raises(ValueError, match="arm7, avatar"):
+    with pytest.raises(ValueError, match="arm7, panda, avatar"):
         robot_spec(bad)
 
 
 def test_asset_paths() -> None:
-    for name in ("scene", *ROBOTS):
+    for name in ("scene", *(r for r in ROBOTS if r != "panda")):  # the Panda is built, not a file
         assert asset_path(name).is_file() and asset_path(name).parent == ASSETS_DIR
     with pytest.raises(ValueError, match="scene, arm7, avatar"):
         asset_path("table")

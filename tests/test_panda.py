@@ -73,3 +73,19 @@ def test_robot_export_writes_loadable_mjcf(tmp_path):
     with pytest.raises(SystemExit) as exit_info:  # not a built-in robot: argparse's one-line error
         main(["robot", "export", "ur5e", "--out", str(out)])
     assert exit_info.value.code == 2
+
+
+def test_the_panda_runs_the_handover_through_its_adapter():
+    from sim.assets import PANDA
+    from sim.tasks.common import PerceptionConfig
+    from sim.tasks.handover import HandoverConfig, HandoverTask
+    from unimask.data.synthetic import reach_handover
+
+    clip = reach_handover(duration=13.5, seed=0)
+    task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle",
+                        HandoverConfig(object_shape="cylinder", object_mass_kg=(0.5, 0.5)), robot=PANDA)
+    while not task.done:
+        task.step()
+    metrics = task.metrics()
+    assert metrics["robot"] == "panda" and metrics["outcome"] == "success"
+    assert task.arm.gripper_joints == ("finger_joint1", "finger_joint2")  # one actuator drives both

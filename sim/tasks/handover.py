@@ -525,6 +525,7 @@ class HandoverTask:
         hold_start = events.get("hold_start")
         timeout = self.config.timeout_s
         return {
+            "robot": self.robot.robot,
             "outcome": self.outcome or "running",
             "success": self.outcome == "success",
             "object_shape": self.object_shape,
