@@ -207,6 +207,7 @@ class HandoverTask:
         self.object_mass_kg = float(draw.uniform(*config.object_mass_kg))
         scene = build_scene(robot.robot, skeleton, clip, human_position=human_position, extend=self._add_object)
         self.model, self.data, self.replay = scene
+        robot.configure(self.model)
         self.substeps = max(1, round(self.dt / self.model.opt.timestep))
         self.arm = ArmRetargeter(self.model, self.data, robot.ee_site)
         self._object_body = self.model.body("handover_object").id
