@@ -66,6 +66,7 @@ class RobotAdapter:
         ee_site: the grasp point between the fingers, the IK target.
         finger_geoms: the geoms whose contact with an object counts as holding it.
         finger_joints: the slide joints of the fingers (their mean opening is reported).
+        velocity_limits: the arm joints' velocity limits [rad/s], root first (empty: none declared).
         elliptic_friction: simulate with MuJoCo's elliptic friction cone and ``impratio`` = 10, its advice for
             grasping (without it, heavy objects creep through the Panda's pads); arm7 keeps the pyramidal cone
             its results were measured with.
@@ -76,6 +77,7 @@ class RobotAdapter:
     ee_site: str
     finger_geoms: tuple[str, ...]
     finger_joints: tuple[str, ...]
+    velocity_limits: tuple[float, ...] = ()
     elliptic_friction: bool = False
 
     def configure(self, model: mujoco.MjModel) -> None:
@@ -85,10 +87,17 @@ class RobotAdapter:
             model.opt.impratio = 10.0
 
 
+def _panda_velocity_limits() -> tuple[float, ...]:
+    from sim.panda import PANDA_LIMITS
+
+    return tuple(velocity for _, velocity, _ in PANDA_LIMITS)
+
+
 ARM7 = RobotAdapter("arm7", "arm_base", "ee", ("finger_left", "finger_right"),
                     ("finger_left_joint", "finger_right_joint"))
 PANDA = RobotAdapter("panda", "link0", "grasp", ("left_finger_pad", "right_finger_pad"),
-                     ("finger_joint1", "finger_joint2"), elliptic_friction=True)
+                     ("finger_joint1", "finger_joint2"), velocity_limits=_panda_velocity_limits(),
+                     elliptic_friction=True)
 ROBOT_ADAPTERS = {"arm7": ARM7, "panda": PANDA}
 ROBOTS = ("arm7", "panda", "avatar")
 _FILES = {"scene": "scene.xml", "arm7": "arm7.xml", "avatar": "avatar.xml"}

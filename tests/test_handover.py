@@ -227,3 +227,6 @@ def test_the_task_names_robot_parts_only_through_the_adapter():
         HandoverTask(clip, clip.skeleton, CLEAN, "zero-velocity", robot=dataclasses.replace(ARM7, ee_site="tool0"))
     task = HandoverTask(clip, clip.skeleton, CLEAN, "zero-velocity", robot=ARM7)
     assert task.robot is ARM7 and len(task._robot_geoms) > 5
+    _run(task)
+    m = task.metrics()  # arm7 declares no joint velocity limits: the peak speed alone
+    assert m["peak_joint_speed_rad_s"] > 0 and m["peak_joint_speed_fraction"] is None

@@ -210,6 +210,7 @@ class HandoverTask:
         robot.configure(self.model)
         self.substeps = max(1, round(self.dt / self.model.opt.timestep))
         self.arm = ArmRetargeter(self.model, self.data, robot.ee_site)
+        self._arm_dofs = [self.model.jnt_dofadr[self.model.joint(n).id] for n in self.arm.arm_joints]
         self._object_body = self.model.body("handover_object").id
         self._object_geom = self.model.geom("handover_object").id
         self._finger_geoms = [self.model.geom(name).id for name in robot.finger_geoms]
@@ -294,6 +295,7 @@ class HandoverTask:
         self._goal_s = 0.0
         self._carry_offset = np.zeros(3)
         self.pre_approach_contact_steps, self.first_pre_approach_contact = 0, None
+        self._peak_joint_speed = np.zeros(len(self._arm_dofs))
         self.perceiver.reset(self.seed)
         self.log = ForecastLog(self.skeleton.predicted, self.control_hz, self.perceiver.fps)
         self.step_index, self.phase = 0, "wait"
@@ -477,6 +479,7 @@ class HandoverTask:
     def _apply_rules(self, t: float) -> None:
         cfg = self.config
         self.safety.update()
+        self._peak_joint_speed = np.maximum(self._peak_joint_speed, np.abs(self.data.qvel[self._arm_dofs]))
         if self.phase in ("wait", "reach") and self._object_touches_robot():
             self.pre_approach_contact_steps += 1
             self.first_pre_approach_contact = self.first_pre_approach_contact or round(t, 6)
@@ -520,6 +523,14 @@ class HandoverTask:
 
     # -- results --
 
+    def _joint_speed_summary(self) -> dict:
+        """Peak arm joint speed [rad/s] (at the control steps) and, where the robot declares limits, the
+        largest peak as a fraction of its joint's limit."""
+        limits = np.asarray(self.robot.velocity_limits, dtype=float)
+        fraction = float((self._peak_joint_speed / limits).max()) if len(limits) == len(self._arm_dofs) else None
+        return {"peak_joint_speed_rad_s": _round(float(self._peak_joint_speed.max())),
+                "peak_joint_speed_fraction": _round(fraction)}
+
     def metrics(self) -> dict:
         """The episode's metrics (deterministic for a seed: no wall-clock times here)."""
         events = getattr(self.clip, "events", {}) or {}
@@ -540,6 +551,7 @@ class HandoverTask:
             "pre_approach_object_contact_steps": self.pre_approach_contact_steps,
             "first_pre_approach_contact_s": self.first_pre_approach_contact,
             **self.safety.summary(),
+            **self._joint_speed_summary(),
             "handover_after_hand_arrived_s": _round(None if self.success_time is None or hold_start is None
                                                     else self.success_time - hold_start),
             "release_time_s": _round(self.release_time),
