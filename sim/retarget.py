@@ -331,6 +331,8 @@ class ArmRetargeter:
         posture_cost: float = 1e-2,
         damping: float = 1e-3,
         posture_qpos: npt.ArrayLike | None = None,
+        velocity_limits: Sequence[float] | None = None,
+        control_dt: float | None = None,
     ) -> None:
         """Set up the IK problem.
 
@@ -348,6 +350,11 @@ class ArmRetargeter:
             posture_cost: PostureTask cost [1/rad] (a weak pull towards ``posture_qpos``).
             damping: Levenberg-Marquardt damping of the IK QP.
             posture_qpos: (nq,) posture target; None uses ``data.qpos`` at construction.
+            velocity_limits: the arm joints' velocity limits [rad/s], root first (None: unlimited). With
+                ``control_dt``, mink's ``VelocityLimit`` caps each of a call's ``iterations`` steps at
+                limit · control_dt / iterations, so that one call, one control period, moves no joint target
+                faster than its limit.
+            control_dt: the control period the limits refer to [s] (needed with ``velocity_limits``).
 
         Raises:
             ValueError: an unknown site (listing the valid ones), an arm without two joints, a bad setting.
@@ -390,6 +397,13 @@ class ArmRetargeter:
         self._posture = mink.PostureTask(ik, cost=posture_cost)
         self._posture.set_target(self._copy.to_copy(data.qpos if posture_qpos is None else posture_qpos))
         self._limits = [mink.ConfigurationLimit(ik)]
+        if velocity_limits is not None:
+            if control_dt is None or len(velocity_limits) != len(self.arm_joints):
+                raise ValueError(f"velocity_limits needs control_dt and one limit per arm joint "
+                                 f"({len(self.arm_joints)}: {', '.join(self.arm_joints)})")
+            per_step = {name: float(v) * control_dt / (iterations * IK_DT)
+                        for name, v in zip(self.arm_joints, velocity_limits)}
+            self._limits.append(mink.VelocityLimit(ik, per_step))
         self.reach = self._measure_reach() if reach is None else float(reach)
         self.reach_margin = reach_margin
 

@@ -91,4 +91,4 @@ def test_the_panda_runs_the_handover_through_its_adapter():
     assert task.arm.gripper_joints == ("finger_joint1", "finger_joint2")  # one actuator drives both
     speed, limits = task._peak_joint_speed, np.array(PANDA.velocity_limits)
     assert metrics["peak_joint_speed_fraction"] == pytest.approx((speed / limits).max(), abs=1e-6)
-    assert metrics["peak_joint_speed_fraction"] > 0
+    assert 0 < metrics["peak_joint_speed_fraction"] < 1.0  # velocity-limited IK keeps every joint within its limit

@@ -209,7 +209,8 @@ class HandoverTask:
         self.model, self.data, self.replay = scene
         robot.configure(self.model)
         self.substeps = max(1, round(self.dt / self.model.opt.timestep))
-        self.arm = ArmRetargeter(self.model, self.data, robot.ee_site)
+        self.arm = ArmRetargeter(self.model, self.data, robot.ee_site, velocity_limits=robot.velocity_limits or None,
+                                 control_dt=self.dt)
         self._arm_dofs = [self.model.jnt_dofadr[self.model.joint(n).id] for n in self.arm.arm_joints]
         self._object_body = self.model.body("handover_object").id
         self._object_geom = self.model.geom("handover_object").id
