@@ -38,6 +38,8 @@ from pathlib import Path
 
 import mujoco
 
+from sim.panda import PANDA_LIMITS, build_panda_spec, panda_xml
+
 __all__ = [
     "ARM7",
     "PANDA",
@@ -87,16 +89,10 @@ class RobotAdapter:
             model.opt.impratio = 10.0
 
 
-def _panda_velocity_limits() -> tuple[float, ...]:
-    from sim.panda import PANDA_LIMITS
-
-    return tuple(velocity for _, velocity, _ in PANDA_LIMITS)
-
-
 ARM7 = RobotAdapter("arm7", "arm_base", "ee", ("finger_left", "finger_right"),
                     ("finger_left_joint", "finger_right_joint"))
 PANDA = RobotAdapter("panda", "link0", "grasp", ("left_finger_pad", "right_finger_pad"),
-                     ("finger_joint1", "finger_joint2"), velocity_limits=_panda_velocity_limits(),
+                     ("finger_joint1", "finger_joint2"), velocity_limits=tuple(v for _, v, _ in PANDA_LIMITS),
                      elliptic_friction=True)
 ROBOT_ADAPTERS = {"arm7": ARM7, "panda": PANDA}
 ROBOTS = ("arm7", "panda", "avatar")
@@ -135,8 +131,6 @@ def robot_spec(robot: str) -> mujoco.MjSpec:
     """
     _check_robot(robot)
     if robot == "panda":
-        from sim.panda import build_panda_spec
-
         return build_panda_spec()
     return mujoco.MjSpec.from_file(str(asset_path(robot)))
 
@@ -170,8 +164,6 @@ def load_scene_spec(robot: str | None = "arm7") -> mujoco.MjSpec:
 def _robot_document(robot: str) -> ET.Element:
     """The robot's MJCF document: a file in assets/, or the Panda built from its published kinematics."""
     if robot == "panda":
-        from sim.panda import panda_xml
-
         return ET.fromstring(panda_xml())
     return ET.parse(asset_path(robot)).getroot()
 

@@ -138,20 +138,15 @@ def _cmd_bench(args) -> None:
 
 def _cmd_robot(args) -> None:
     from sim.panda import panda_xml
+    from sim.report import write_text
 
-    write_text_atomic(args.out, panda_xml())
+    write_text(args.out, panda_xml())
     print(f"wrote {args.out} (Franka Emika Panda, built from its published kinematics and limits)")
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 def _cmd_human(args) -> None:
     from sim.human import build_human_spec, export_xml
+    from sim.report import write_text
     from unimask.skeleton import cmu_skeleton, h36m_skeleton
 
     if args.bvh is not None:
@@ -160,7 +155,7 @@ def _cmd_human(args) -> None:
         skeleton = read_bvh(args.bvh).skeleton
     else:
         skeleton = h36m_skeleton(32) if args.skeleton == "h36m" else cmu_skeleton(38)
-    write_text_atomic(args.out, export_xml(build_human_spec(skeleton)))
+    write_text(args.out, export_xml(build_human_spec(skeleton)))
     print(f"wrote {args.out} ({skeleton.num_joints} joints)")
 
 

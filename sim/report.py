@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["versions", "write_json", "write_csv", "plot_run", "plot_sweep", "VideoWriter"]
+__all__ = ["versions", "write_json", "write_csv", "write_text", "plot_run", "plot_sweep", "VideoWriter"]
 
 
 def versions() -> dict[str, str]:
@@ -52,6 +52,10 @@ def _clean(value):
     if isinstance(value, (np.floating, float)):
         return round(float(value), 6) if math.isfinite(value) else None
     return value
+
+
+def write_text(path: str | Path, text: str) -> None:
+    _atomic_write(Path(path), lambda tmp: tmp.write_text(text))
 
 
 def write_json(path: str | Path, data: dict) -> None:

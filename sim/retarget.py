@@ -110,19 +110,15 @@ def _chain_joints(model: mujoco.MjModel, body_id: int) -> list[int]:
     return joints
 
 
-def _actuated_joints(model: mujoco.MjModel) -> set[int]:
-    """Ids of the joints that an actuator drives directly (trntype joint)."""
-    return {int(model.actuator_trnid[a, 0]) for a in range(model.nu)
+def _actuated_joints(model: mujoco.MjModel) -> dict[int, int]:
+    """Joint id → the actuator that drives it directly (trntype joint)."""
+    return {int(model.actuator_trnid[a, 0]): a for a in range(model.nu)
             if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT}
 
 
 def _joint_actuators(model: mujoco.MjModel, joint_ids: Sequence[int]) -> list[int]:
     """For each joint, the actuator that drives it directly (trntype joint); ValueError if one has none."""
-    by_joint = {
-        int(model.actuator_trnid[a, 0]): a
-        for a in range(model.nu)
-        if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
-    }
+    by_joint = _actuated_joints(model)
     missing = [model.joint(j).name for j in joint_ids if j not in by_joint]
     if missing:
         raise ValueError(f"joints without a joint actuator: {', '.join(missing)}")
@@ -381,7 +377,8 @@ class ArmRetargeter:
         # A coupled gripper (one actuator, the other finger following through an equality) drives only the
         # finger joints that have an actuator of their own.
         grip_ids = [model.joint(n).id for n in self.gripper_joints]
-        driven = [i for i, j in enumerate(grip_ids) if j in _actuated_joints(model)]
+        actuated = _actuated_joints(model)
+        driven = [i for i, j in enumerate(grip_ids) if j in actuated]
         if grip_ids and not driven:
             raise ValueError(f"gripper joints without a joint actuator: {', '.join(self.gripper_joints)}")
         self._grip_driven = np.array(driven, dtype=int)

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from sim.report import VideoWriter, plot_run, plot_sweep, versions, write_csv, write_json
-from sim.scenario import Scenario, build_task, parse_scenario, sweep_cells
+from sim.scenario import SECTIONS, Scenario, build_task, parse_scenario, sweep_cells
 from sim.stats import censored_times, mean_ci, paired_diff, wilson_ci
 from sim.tasks.handover import OUTCOMES
 
@@ -306,19 +306,26 @@ def _summarise(overrides: dict, cells: list[dict], scenario: Scenario) -> dict:
     return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in row.items()}
 
 
+def _metric(label: str, name: str) -> tuple[str, str, str]:
+    """A table column of a per-episode metric: its mean, with the interval named after the metric."""
+    return label, f"{name}_mean", name
+
+
+# (label, value column, interval prefix: "<prefix>_ci95_low" / "_high"; None: no interval)
 _TABLE_METRICS = {
-    "handover": [("success", "success_rate"), ("drop", "failure_rate.drop"), ("timeout", "failure_rate.timeout"),
-                 ("contact", "failure_rate.contact"), ("handover RMST [s]", "time_to_handover_rmst"),
-                 ("handover KM median [s]", "time_to_handover_km_median_s"),
-                 ("success time, restricted [s]", "time_to_success_restricted_s_mean"),
-                 ("min robot–human [m]", "min_robot_human_distance_m_mean"),
-                 ("SSM violation [s]", "ssm_violation_s_mean"),
-                 ("object strikes [steps]", "pre_approach_object_contact_steps_mean"),
-                 ("MPJPE 400 ms [mm]", "forecast_mm.400_mean")],
-    "teleop": [("error [m]", "tracking_error_mean_m_mean"), ("p95 [m]", "tracking_error_p95_m_mean"),
-               ("root-relative [m]", "tracking_error_root_relative_mean_m_mean"),
-               ("root-relative p95 [m]", "tracking_error_root_relative_p95_m_mean"),
-               ("residual lag [s]", "residual_lag_s_mean"), ("MPJPE 400 ms [mm]", "forecast_mm.400_mean")],
+    "handover": [("success", "success_rate", "success_rate"),
+                 *((cause, f"failure_rate.{cause}", f"failure_rate.{cause}") for cause in ("drop", "timeout", "contact")),
+                 ("handover RMST [s]", "time_to_handover_rmst_s", "time_to_handover_rmst"),
+                 ("handover KM median [s]", "time_to_handover_km_median_s", None),
+                 _metric("success time, restricted [s]", "time_to_success_restricted_s"),
+                 _metric("min robot–human [m]", "min_robot_human_distance_m"),
+                 _metric("SSM violation [s]", "ssm_violation_s"),
+                 _metric("object strikes [steps]", "pre_approach_object_contact_steps"),
+                 _metric("MPJPE 400 ms [mm]", "forecast_mm.400")],
+    "teleop": [_metric("error [m]", "tracking_error_mean_m"), _metric("p95 [m]", "tracking_error_p95_m"),
+               _metric("root-relative [m]", "tracking_error_root_relative_mean_m"),
+               _metric("root-relative p95 [m]", "tracking_error_root_relative_p95_m"),
+               _metric("residual lag [s]", "residual_lag_s"), _metric("MPJPE 400 ms [mm]", "forecast_mm.400")],
 }
 
 
@@ -326,15 +333,13 @@ def summary_markdown(summary: list[dict], task: str, grid: list[str]) -> str:
     """A Markdown table of a sweep's summary: the grid values, n, and the main metrics as
     ``mean [ci95 low, ci95 high]`` (rates with their Wilson interval, the restricted mean time with its)."""
     columns = _TABLE_METRICS[task]
-    lines = ["| " + " | ".join([*grid, "n", *(label for label, _ in columns)]) + " |",
+    lines = ["| " + " | ".join([*grid, "n", *(label for label, _, _ in columns)]) + " |",
              "|" + "---|" * (len(grid) + 1 + len(columns))]
     for row in summary:
         cells = [str(row.get(k, "")) for k in grid] + [str(row["n"])]
-        for _, key in columns:
-            base = key[: -len("_mean")] if key.endswith("_mean") else key
-            value, low, high = row.get(key), row.get(f"{base}_ci95_low"), row.get(f"{base}_ci95_high")
-            if key == "time_to_handover_rmst":
-                value, low, high = (row.get(f"time_to_handover_rmst{s}") for s in ("_s", "_ci95_low", "_ci95_high"))
+        for _, key, interval in columns:
+            value = row.get(key)
+            low, high = (row.get(f"{interval}_ci95_{end}") for end in ("low", "high")) if interval else (None, None)
             cells.append("—" if value in (None, "") else f"{value:.3g}" + ("" if low in (None, "") else
                                                                              f" [{low:.3g}, {high:.3g}]"))
         lines.append("| " + " | ".join(cells) + " |")
@@ -362,7 +367,7 @@ def compare_sweep(out_dir: str | Path, baseline: str) -> dict:
     if baseline not in names:
         raise ValueError(f"--baseline {baseline!r} is not in {path}; its predictors: {', '.join(names)}")
     fixed = {"seed", "predictor", "predictor.name", "scenario", "task", "outcome", "first_contact"}
-    context_keys = [k for k in rows[0] if "." in k and k.split(".")[0] in _GRID_SECTIONS and k not in fixed
+    context_keys = [k for k in rows[0] if "." in k and k.split(".")[0] in SECTIONS and k not in fixed
                     and k != "predictor.name"]
     metrics = [k for k in rows[0] if k not in fixed and k not in context_keys and k not in _NOT_METRICS
                and k not in _SUCCESS_ONLY and any(_number(r[k]) is not None for r in rows)]
@@ -381,9 +386,6 @@ def compare_sweep(out_dir: str | Path, baseline: str) -> dict:
                                        {s: _number(e[metric]) for s, e in base.items()})
         result[metric] = table
     return {"baseline": baseline, "episodes": str(path), "metrics": result}
-
-
-_GRID_SECTIONS = ("motion", "perception", "predictor", "handover", "teleop", "scenario", "robot")
 
 
 def _number(text: str) -> float | None:

@@ -50,9 +50,9 @@ class SsmParameters:
     near_m: float = 0.5
 
     def __post_init__(self) -> None:
-        for key, value in vars(self).items():
-            if not (np.isfinite(value) and 0.0 <= value <= 10.0):
-                raise ValueError(f"ssm.{key} must be in 0 .. 10, got {value}")
+        from sim.tasks.common import check_ranges
+
+        check_ranges(self, {key: (0.0, 10.0, "[m, s or m/s]") for key in vars(self)})
 
     def protective_distance(self, robot_speed_mps: float) -> float:
         """S_p [m] for the robot moving at ``robot_speed_mps``."""

@@ -28,6 +28,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from sim.assets import ROBOT_ADAPTERS
 from sim.tasks.common import BASELINES, PREDICTOR_NAMES, PerceptionConfig
 from sim.tasks.handover import HandoverConfig
 from sim.tasks.teleop import TeleopConfig
@@ -35,8 +36,9 @@ from unimask.baselines import make_baseline
 from unimask.config import ConfigError, load_dataclass, load_toml
 from unimask.data.synthetic import BUILTIN_MOTIONS, Clip, make_clip
 from unimask.online import shipped_checkpoints
+from unimask.skeleton import fk
 
-__all__ = ["Scenario", "load_scenario", "parse_scenario", "make_motion", "build_task", "sweep_cells"]
+__all__ = ["SECTIONS", "Scenario", "load_scenario", "parse_scenario", "make_motion", "build_task", "sweep_cells"]
 
 
 @dataclass(frozen=True)
@@ -103,8 +105,6 @@ class RobotConfig:
     name: str = "arm7"
 
     def __post_init__(self) -> None:
-        from sim.assets import ROBOT_ADAPTERS
-
         if self.name not in ROBOT_ADAPTERS:
             raise ValueError(f"name must be one of {', '.join(ROBOT_ADAPTERS)}, got {self.name!r}")
 
@@ -138,7 +138,8 @@ class Scenario:
         return self.scenario.name
 
 
-_OVERRIDABLE = ("motion", "perception", "predictor", "handover", "teleop", "scenario", "robot")
+# The scenario sections that overrides and sweep grids may name (as "<section>.<key>").
+SECTIONS = ("motion", "perception", "predictor", "handover", "teleop", "scenario", "robot")
 
 
 def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = None) -> tuple[Scenario, dict]:
@@ -146,9 +147,9 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
     data = copy.deepcopy(data)
     for key, value in (overrides or {}).items():
         section, _, name = key.partition(".")
-        if section not in _OVERRIDABLE or not name or "." in name:
+        if section not in SECTIONS or not name or "." in name:
             raise ConfigError(f"{source}: override {key!r} must be '<section>.<key>' with section one of "
-                              f"{', '.join(_OVERRIDABLE)}")
+                              f"{', '.join(SECTIONS)}")
         table = data.setdefault(section, {})
         if not isinstance(table, dict):
             raise ConfigError(f"{source}: [{section}] must be a table")
@@ -157,10 +158,10 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
     for key in scenario.sweep.grid:  # each grid key must name a real field; values are checked per cell
         section, _, name = key.partition(".")
         allowed = {f.name for f in dataclasses.fields(type(getattr(scenario, section, None)))} \
-            if section in _OVERRIDABLE else set()
+            if section in SECTIONS else set()
         if name not in allowed:
             raise ConfigError(f"{source}: [sweep.grid] key {key!r} is not a scenario key; use '<section>.<key>' "
-                              f"with section one of {', '.join(_OVERRIDABLE)}")
+                              f"with section one of {', '.join(SECTIONS)}")
     return scenario, data
 
 
@@ -248,7 +249,7 @@ def _facing_forward(clip: Clip) -> Clip:
     places towards the robot (the built-in motions start that way). Facing: the horizontal normal of the
     line between the hips."""
     sk = clip.skeleton
-    first = clip.positions()[0]
+    first = fk(sk, clip.local_rot[0], clip.root_pos[0])
     across = first[sk.index("LeftUpLeg")] - first[sk.index("RightUpLeg")]
     forward = np.cross(across, [0.0, 1.0, 0.0])
     heading = float(np.arctan2(forward[0], forward[2]))
@@ -268,8 +269,6 @@ def build_task(scenario: Scenario, seed: int, data_root: str | Path | None = Non
     kwargs = {"control_hz": scenario.scenario.control_hz, "human_position": scenario.motion.position, "seed": seed,
               "predictor_params": dict(scenario.predictor.params)}
     if scenario.scenario.task == "handover":
-        from sim.assets import ROBOT_ADAPTERS
-
         return HandoverTask(clip, clip.skeleton, scenario.perception, scenario.predictor.name, scenario.handover,
                             robot=ROBOT_ADAPTERS[scenario.robot.name], **kwargs)
     return TeleopTask(clip, clip.skeleton, scenario.perception, scenario.predictor.name, scenario.teleop, **kwargs)

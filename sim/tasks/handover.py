@@ -221,6 +221,7 @@ class HandoverTask:
         self._object_qadr = self.model.jnt_qposadr[self.model.body_jntadr[self._object_body]]
         self._robot_base_xy = self.model.body(robot.base_body).pos[:2].copy()
         self._robot_geoms = subtree_geoms(self.model, robot.base_body)
+        self._robot_geom_set = set(self._robot_geoms.tolist())
         human_geoms = [g for g in range(self.model.ngeom) if self.model.geom(g).name.startswith("human/")]
         self.safety = SafetyMonitor(self.model, self.data, self._robot_geoms, human_geoms, self.dt, config.ssm)
         self._chest = predicted.index(skeleton.index("Spine1"))
@@ -473,8 +474,7 @@ class HandoverTask:
         return bool(np.all(self.data.qpos[self._finger_qadr] < 0.1 * self.config.object_radius_m))
 
     def _object_touches_robot(self) -> bool:
-        robot = set(self._robot_geoms.tolist())
-        return any({int(c.geom1), int(c.geom2)} & robot and self._object_geom in (c.geom1, c.geom2)
+        return any({int(c.geom1), int(c.geom2)} & self._robot_geom_set and self._object_geom in (c.geom1, c.geom2)
                    for c in self.data.contact[: self.data.ncon])
 
     def _apply_rules(self, t: float) -> None:
