@@ -25,6 +25,13 @@ contact exclusions, equalities, actuators, keyframes appended; its bodies placed
 mount frame), as an ``<include>`` would, so every name stays as written in the robot's file ("ee",
 "finger_left", ...). ``MjSpec.attach`` would need a name prefix, which would rename them.
 
+A robot by MJCF path (:func:`mjcf_robot`, ``[robot] mjcf = "PATH"`` in a scenario) is attached instead
+(``MjsFrame.attach_body``, so its meshes, defaults and keyframes come along) with every name prefixed
+"robot/", after :func:`normalise_robot_spec` has made it follow the table above: every geom in group 1
+(so every robot geom blocks a line of sight; Menagerie files keep collision meshes in group 3, which the
+ray casts skip), collision geoms ``contype`` = 1, ``conaffinity`` = 3 (Menagerie's 1/1 would never touch
+the human), unnamed geoms named after their body.
+
 Robot mounts: "arm7" stands on the table edge at the scene frame "robot_mount" (x = 1.10 m, z = 0.75 m,
 turned to face the human, -x); "avatar" stands at the world origin (its pelvis is then driven through
 the mocap body "avatar_anchor").
@@ -32,7 +39,10 @@ the mocap body "avatar_anchor").
 
 from __future__ import annotations
 
+import math
+import os
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,6 +54,8 @@ __all__ = [
     "ARM7",
     "PANDA",
     "ASSETS_DIR",
+    "DEFAULT_ROBOT",
+    "MjcfSource",
     "ROBOT_ADAPTERS",
     "RobotAdapter",
     "ROBOTS",
@@ -51,6 +63,8 @@ __all__ = [
     "asset_path",
     "avatar_spec",
     "load_scene_spec",
+    "mjcf_robot",
+    "normalise_robot_spec",
     "robot_spec",
     "scene_xml",
 ]
@@ -72,6 +86,10 @@ class RobotAdapter:
         elliptic_friction: simulate with MuJoCo's elliptic friction cone and ``impratio`` = 10, its advice for
             grasping (without it, heavy objects creep through the Panda's pads); arm7 keeps the pyramidal cone
             its results were measured with.
+        gripper_actuator: one actuator that drives all fingers (e.g. Menagerie's tendon actuator); "" when each
+            driven finger joint has a position actuator of its own (the built-ins).
+        gripper_ctrl: that actuator's (open, closed) control values.
+        source: where a robot loaded by path comes from (None for the built-ins).
     """
 
     robot: str
@@ -81,6 +99,9 @@ class RobotAdapter:
     finger_joints: tuple[str, ...]
     velocity_limits: tuple[float, ...] = ()
     elliptic_friction: bool = False
+    gripper_actuator: str = ""
+    gripper_ctrl: tuple[float, ...] = ()
+    source: MjcfSource | None = None
 
     def configure(self, model: mujoco.MjModel) -> None:
         """Apply the robot's simulation options to a compiled scene."""
@@ -89,12 +110,38 @@ class RobotAdapter:
             model.opt.impratio = 10.0
 
 
+@dataclass(frozen=True)
+class MjcfSource:
+    """A robot file and how it is placed: the parts of :class:`RobotAdapter` that only loading needs.
+
+    Attributes:
+        path: the MJCF file (absolute).
+        ee_body: the body that carries the added end-effector site ("" when the file names a site).
+        ee_offset_m: that site's position in ``ee_body`` [m].
+        mount_pos: the base's world position [m]; None: the scene's "robot_mount" frame on the table edge.
+        mount_yaw_deg: the base's heading about +z [deg] with ``mount_pos`` (0 faces +x).
+        gripper_actuator: the gripper's actuator in the file (unprefixed).
+        gripper_gain_scale: factor on that actuator's gain and bias (its stiffness and damping; the position
+            it servos to stays), e.g. 20 for Menagerie's Panda, whose gripper squeezes a 5 cm object with about
+            1 N per finger where the real hand gives 70 N (a known limit of that file: mujoco_menagerie#9).
+    """
+
+    path: str
+    ee_body: str = ""
+    ee_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mount_pos: tuple[float, float, float] | None = None
+    mount_yaw_deg: float = 0.0
+    gripper_actuator: str = ""
+    gripper_gain_scale: float = 1.0
+
+
 ARM7 = RobotAdapter("arm7", "arm_base", "ee", ("finger_left", "finger_right"),
                     ("finger_left_joint", "finger_right_joint"))
 PANDA = RobotAdapter("panda", "link0", "grasp", ("left_finger_pad", "right_finger_pad"),
                      ("finger_joint1", "finger_joint2"), velocity_limits=tuple(v for _, v, _ in PANDA_LIMITS),
                      elliptic_friction=True)
 ROBOT_ADAPTERS = {"arm7": ARM7, "panda": PANDA}
+DEFAULT_ROBOT = "arm7"  # the handover's robot when a scenario names none
 ROBOTS = ("arm7", "panda", "avatar")
 _FILES = {"scene": "scene.xml", "arm7": "arm7.xml", "avatar": "avatar.xml"}
 _MOUNT_FRAME = {"arm7": "robot_mount", "panda": "robot_mount", "avatar": None}  # None: the world origin
@@ -144,11 +191,13 @@ def scene_xml(robot: str | None = "arm7") -> str:
     return ET.tostring(scene, encoding="unicode")
 
 
-def load_scene_spec(robot: str | None = "arm7") -> mujoco.MjSpec:
+def load_scene_spec(robot: str | RobotAdapter | None = "arm7") -> mujoco.MjSpec:
     """The scene with one robot in it, as a fresh spec (compile it with ``spec.compile()``).
 
     Args:
-        robot: "arm7" (on the table, facing the human area), "avatar" (at the origin) or None (no robot).
+        robot: "arm7" or "panda" (on the table, facing the human area), "avatar" (at the origin), an adapter
+            (a built-in's, or one from :func:`mjcf_robot`, whose file is attached with the prefix "robot/"),
+            or None (no robot).
 
     Returns:
         A spec whose names are those of the asset files; the robot keeps its keyframes.
@@ -156,9 +205,177 @@ def load_scene_spec(robot: str | None = "arm7") -> mujoco.MjSpec:
     Raises:
         ValueError: for an unknown robot (the message lists the valid ones).
     """
+    if isinstance(robot, RobotAdapter):
+        if robot.source is None:
+            return load_scene_spec(robot.robot)
+        spec = mujoco.MjSpec.from_string(scene_xml(None))
+        _attach_mjcf(spec, robot.source)
+        spec.modelname = f"testbed_{robot.robot}"
+        return spec
     spec = mujoco.MjSpec.from_string(scene_xml(robot))
     spec.modelname = "testbed" if robot is None else f"testbed_{robot}"
     return spec
+
+
+# --- Robots by MJCF path ---------------------------------------------------------------------------
+
+MJCF_PREFIX = "robot/"
+_ROBOT_GEOM_GROUP = 1
+
+
+def normalise_robot_spec(spec: mujoco.MjSpec) -> None:
+    """Make a robot file follow the testbed's geom conventions (see the module docstring), in place."""
+    for body in spec.bodies:
+        for k, geom in enumerate(body.geoms):
+            if not geom.name:
+                geom.name = f"{body.name or 'body'}_geom{k}"
+    for geom in spec.geoms:
+        geom.group = _ROBOT_GEOM_GROUP
+        if geom.contype or geom.conaffinity:
+            geom.contype, geom.conaffinity = 1, 3
+
+
+def mjcf_robot(path: str | Path, *, gripper_actuator: str, gripper_open: float, gripper_closed: float,
+               ee_site: str = "", ee_body: str = "", ee_offset_m: Sequence[float] = (0.0, 0.0, 0.0),
+               base_body: str = "", finger_bodies: Sequence[str] = (), velocity_limits: Sequence[float] = (),
+               mount_pos: Sequence[float] | None = None, mount_yaw_deg: float = 0.0,
+               elliptic_friction: bool = True, gripper_gain_scale: float = 1.0, name: str = "") -> RobotAdapter:
+    """The adapter of a manipulator loaded from an MJCF file, checked against the file.
+
+    Args:
+        path: the robot's MJCF file ("~" and environment variables expanded).
+        gripper_actuator: the actuator that opens and closes the gripper (a tendon or joint actuator).
+        gripper_open, gripper_closed: its control values for fully open and closed.
+        ee_site: the grasp site between the fingertips, if the file has one; otherwise
+        ee_body: the body to put the grasp site on, at ``ee_offset_m`` in that body's frame [m].
+        base_body: the robot's base (default: the top body above the end effector).
+        finger_bodies: bodies whose collision geoms count as holding an object (default: the bodies of the
+            slide joints below the end effector).
+        velocity_limits: arm joint velocity limits [rad/s], root first (empty: none; the IK then has none).
+        mount_pos, mount_yaw_deg: the base's world pose; None: the table's "robot_mount" frame.
+        elliptic_friction: see :class:`RobotAdapter`.
+        gripper_gain_scale: see :class:`MjcfSource`.
+        name: the robot's name in reports (default: "mjcf:" and the file's stem).
+
+    Returns:
+        An adapter whose part names carry the prefix "robot/", for :func:`load_scene_spec` and the tasks.
+
+    Raises:
+        ValueError: a missing file, a name the file lacks (the message lists what it has), a bad setting.
+    """
+    file = Path(os.path.expandvars(str(path))).expanduser().resolve()
+    if not file.is_file():
+        raise ValueError(f"mjcf {str(path)!r}: no such file")
+    try:
+        spec = mujoco.MjSpec.from_file(str(file))
+        normalise_robot_spec(spec)
+        model = spec.compile()
+    except ValueError as err:
+        raise ValueError(f"mjcf {str(file)!r} does not load: {str(err).splitlines()[0]}") from err
+    top = [b for b in range(1, model.nbody) if model.body_parentid[b] == 0]
+    if len(top) != 1:
+        raise ValueError(f"mjcf {str(file)!r} must hold one robot under one top-level body; it has {len(top)} "
+                         f"({', '.join(model.body(b).name for b in top)})")
+    if bool(ee_site) == bool(ee_body):
+        raise ValueError("give exactly one of ee_site (a site in the file) or ee_body (a body to put one on)")
+    if ee_site:
+        _require(model, mujoco.mjtObj.mjOBJ_SITE, model.nsite, "ee_site", ee_site, file)
+        ee_body_id = int(model.site_bodyid[model.site(ee_site).id])
+    else:
+        ee_body_id = _require(model, mujoco.mjtObj.mjOBJ_BODY, model.nbody, "ee_body", ee_body, file)
+        if len(ee_offset_m) != 3:
+            raise ValueError(f"ee_offset_m must be 3 numbers [m], got {list(ee_offset_m)}")
+    actuator = _require(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu, "gripper_actuator", gripper_actuator, file)
+    if not 0.0 < gripper_gain_scale <= 1000.0:
+        raise ValueError(f"gripper_gain_scale must be in (0, 1000], got {gripper_gain_scale}")
+    if gripper_open == gripper_closed:
+        raise ValueError(f"gripper_open and gripper_closed must differ, both are {gripper_open}")
+    if model.actuator_ctrllimited[actuator]:
+        lo, hi = model.actuator_ctrlrange[actuator]
+        for key, value in (("gripper_open", gripper_open), ("gripper_closed", gripper_closed)):
+            if not lo <= value <= hi:
+                raise ValueError(f"{key} = {value} is outside {gripper_actuator!r}'s ctrlrange {lo:g} .. {hi:g}")
+    chain = _ancestors(model, ee_body_id)
+    base = _require(model, mujoco.mjtObj.mjOBJ_BODY, model.nbody, "base_body", base_body, file) if base_body \
+        else chain[-1]
+    if base not in chain:
+        raise ValueError(f"base_body {base_body!r} is not above the end effector's body "
+                         f"{model.body(ee_body_id).name!r}; bodies on that path: "
+                         f"{', '.join(model.body(b).name for b in reversed(chain))}")
+    slides = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE
+              and ee_body_id in _ancestors(model, int(model.jnt_bodyid[j]))]
+    if not slides:
+        raise ValueError(f"no finger slide joints below {model.body(ee_body_id).name!r} in {file}")
+    fingers = [_require(model, mujoco.mjtObj.mjOBJ_BODY, model.nbody, "finger_bodies", b, file) for b in finger_bodies] \
+        or sorted({int(model.jnt_bodyid[j]) for j in slides})
+    finger_geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] in fingers
+                    and (model.geom_contype[g] or model.geom_conaffinity[g])]
+    if not finger_geoms:
+        raise ValueError(f"finger bodies {', '.join(model.body(b).name for b in fingers)} have no collision geoms")
+    arm_joints = [j for b in reversed(chain) for j in range(model.body_jntadr[b], model.body_jntadr[b]
+                                                             + model.body_jntnum[b])]
+    if velocity_limits and len(velocity_limits) != len(arm_joints):
+        raise ValueError(f"velocity_limits has {len(velocity_limits)} values; the arm has {len(arm_joints)} joints "
+                         f"({', '.join(model.joint(j).name for j in arm_joints)})")
+    if mount_pos is not None and len(mount_pos) != 3:
+        raise ValueError(f"mount_pos must be 3 numbers [m], got {list(mount_pos)}")
+    source = MjcfSource(str(file), ee_body, tuple(float(v) for v in ee_offset_m),
+                        None if mount_pos is None else tuple(float(v) for v in mount_pos), float(mount_yaw_deg),
+                        gripper_actuator, float(gripper_gain_scale))
+
+    def prefixed(part: str) -> str:
+        return MJCF_PREFIX + part
+
+    return RobotAdapter(
+        robot=name or f"mjcf:{file.stem}", base_body=prefixed(model.body(base).name),
+        ee_site=prefixed(ee_site or _ADDED_EE_SITE),
+        finger_geoms=tuple(prefixed(model.geom(g).name) for g in finger_geoms),
+        finger_joints=tuple(prefixed(model.joint(j).name) for j in slides),
+        velocity_limits=tuple(float(v) for v in velocity_limits), elliptic_friction=elliptic_friction,
+        gripper_actuator=prefixed(gripper_actuator), gripper_ctrl=(float(gripper_open), float(gripper_closed)),
+        source=source)
+
+
+_ADDED_EE_SITE = "grasp_site"
+
+
+def _require(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int, key: str, name: str, file: Path) -> int:
+    """Id of a named object of the robot file; the error names the key and lists the file's names of that kind."""
+    idx = mujoco.mj_name2id(model, obj, name)
+    if idx < 0:
+        names = [mujoco.mj_id2name(model, obj, i) for i in range(count)]
+        raise ValueError(f"{key} = {name!r}: {file.name} has no such {obj.name[6:].lower()}; it has: "
+                         f"{', '.join(n for n in names if n) or '(none named)'}")
+    return idx
+
+
+def _ancestors(model: mujoco.MjModel, body: int) -> list[int]:
+    """``body`` and its parents up to (not including) the world, nearest first."""
+    chain = []
+    while body > 0:
+        chain.append(body)
+        body = int(model.body_parentid[body])
+    return chain
+
+
+def _attach_mjcf(scene: mujoco.MjSpec, source: MjcfSource) -> None:
+    """Attach the robot file's top body (normalised, grasp site added) at its mount, names prefixed."""
+    robot = mujoco.MjSpec.from_file(source.path)
+    normalise_robot_spec(robot)
+    robot.nkey = 0  # <size nkey> only reserves keyframes; the scene's own setting stays (no attach conflict)
+    if source.ee_body:
+        robot.body(source.ee_body).add_site(name=_ADDED_EE_SITE, pos=list(source.ee_offset_m), size=[0.005, 0, 0],
+                                           group=3, rgba=[1, 0, 0, 0.5])
+    if source.gripper_gain_scale != 1.0:
+        actuator = robot.actuator(source.gripper_actuator)
+        actuator.gainprm = [v * source.gripper_gain_scale for v in actuator.gainprm]
+        actuator.biasprm = [v * source.gripper_gain_scale for v in actuator.biasprm]
+    if source.mount_pos is None:
+        frame = next(f for f in scene.frames if f.name == "robot_mount")
+    else:
+        yaw = math.radians(source.mount_yaw_deg)
+        frame = scene.worldbody.add_frame(pos=list(source.mount_pos), quat=[math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)])
+    frame.attach_body(robot.worldbody.first_body(), MJCF_PREFIX, "")
 
 
 def _robot_document(robot: str) -> ET.Element:

@@ -329,6 +329,7 @@ class ArmRetargeter:
         posture_qpos: npt.ArrayLike | None = None,
         velocity_limits: Sequence[float] | None = None,
         control_dt: float | None = None,
+        gripper_actuator: tuple[str, float, float] | None = None,
     ) -> None:
         """Set up the IK problem.
 
@@ -351,6 +352,8 @@ class ArmRetargeter:
                 limit · control_dt / iterations, so that one call, one control period, moves no joint target
                 faster than its limit.
             control_dt: the control period the limits refer to [s] (needed with ``velocity_limits``).
+            gripper_actuator: (name, open ctrl, closed ctrl) of one actuator that drives every finger (a
+                tendon actuator, as in Menagerie's Panda); None: each finger joint's own position actuator.
 
         Raises:
             ValueError: an unknown site (listing the valid ones), an arm without two joints, a bad setting.
@@ -378,9 +381,15 @@ class ArmRetargeter:
         # finger joints that have an actuator of their own.
         grip_ids = [model.joint(n).id for n in self.gripper_joints]
         actuated = _actuated_joints(model)
-        driven = [i for i, j in enumerate(grip_ids) if j in actuated]
-        if grip_ids and not driven:
-            raise ValueError(f"gripper joints without a joint actuator: {', '.join(self.gripper_joints)}")
+        driven = [] if gripper_actuator else [i for i, j in enumerate(grip_ids) if j in actuated]
+        if grip_ids and not driven and not gripper_actuator:
+            raise ValueError(f"gripper joints without a joint actuator: {', '.join(self.gripper_joints)}; "
+                             f"name the actuator that drives them (gripper_actuator)")
+        self._gripper_actuator = None
+        if gripper_actuator:
+            name, open_ctrl, closed_ctrl = gripper_actuator
+            self._gripper_actuator = (_name_id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "actuator", model.nu, name),
+                                      float(open_ctrl), float(closed_ctrl))
         self._grip_driven = np.array(driven, dtype=int)
         self._grip_act = _joint_actuators(model, [grip_ids[i] for i in driven])
         self._grip_range = ik.jnt_range[grip].copy()
@@ -478,21 +487,27 @@ class ArmRetargeter:
         joint_targets = self.configuration.q[self._arm_qadr]
         ctrl = _ctrl_for(self.model, _ctrl_for(self.model, self.data.ctrl, self._arm_act, joint_targets),
                          self._grip_act, gripper_targets[self._grip_driven])
+        if self._gripper_actuator is not None:
+            actuator, open_ctrl, closed_ctrl = self._gripper_actuator
+            ctrl[actuator] = closed_ctrl + self._gripper_fraction(gripper) * (open_ctrl - closed_ctrl)
         return ArmCommand(joint_targets, gripper_targets, ctrl, target, clamped, self._position_error(), steps)
 
     def gripper_targets(self, gripper: str | float) -> np.ndarray:
         """(n_grip,) finger joint targets [m] for "open", "closed" or an opening fraction in [0, 1]."""
+        lo, hi = self._grip_range.T
+        return lo + self._gripper_fraction(gripper) * (hi - lo)
+
+    @staticmethod
+    def _gripper_fraction(gripper: str | float) -> float:
         if isinstance(gripper, str):
             if gripper not in _GRIPPER_WORDS:
                 raise ValueError(f"unknown gripper command {gripper!r}; expected one of "
                                  f"{', '.join(_GRIPPER_WORDS)} or a fraction in [0, 1]")
-            fraction = _GRIPPER_WORDS[gripper]
-        else:
-            fraction = float(gripper)
-            if not 0.0 <= fraction <= 1.0:
-                raise ValueError(f"gripper opening fraction must be in [0, 1], got {gripper}")
-        lo, hi = self._grip_range.T
-        return lo + fraction * (hi - lo)
+            return _GRIPPER_WORDS[gripper]
+        fraction = float(gripper)
+        if not 0.0 <= fraction <= 1.0:
+            raise ValueError(f"gripper opening fraction must be in [0, 1], got {gripper}")
+        return fraction
 
     def _position_error(self) -> float:
         target = self._ee_task.transform_target_to_world.translation()

@@ -10,7 +10,8 @@ keys, types, defaults and ranges is ``docs/scenarios.md``):
 - ``[perception]``: :class:`sim.tasks.common.PerceptionConfig`.
 - ``[predictor]``: ``name`` (a baseline, a shipped checkpoint or a checkpoint file).
 - ``[handover]``: :class:`sim.tasks.handover.HandoverConfig`; ``[teleop]``: :class:`sim.tasks.teleop.TeleopConfig`.
-- ``[robot]``: ``name``, the handover's manipulator ("arm7", the default, or "panda").
+- ``[robot]``: the handover's manipulator: ``name`` ("arm7", the default, or "panda"), or ``mjcf`` (a file)
+  with its adapter keys (:class:`RobotConfig`).
 - ``[sweep]``: ``seeds`` (how many, from ``scenario.seed`` on) and ``grid``, a table of dotted keys to
   lists of values, e.g. ``"perception.burst_p" = [0.0, 0.3]``.
 
@@ -22,13 +23,14 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from sim.assets import ROBOT_ADAPTERS
+from sim.assets import DEFAULT_ROBOT, ROBOT_ADAPTERS, RobotAdapter, mjcf_robot
 from sim.tasks.common import BASELINES, PREDICTOR_NAMES, PerceptionConfig
 from sim.tasks.handover import HandoverConfig
 from sim.tasks.teleop import TeleopConfig
@@ -100,13 +102,47 @@ class PredictorConfig:
 
 @dataclass(frozen=True)
 class RobotConfig:
-    """The handover's manipulator: a built-in robot by name (its adapter in :data:`sim.assets.ROBOT_ADAPTERS`)."""
+    """The handover's manipulator: a built-in robot by ``name``, or any MJCF robot by path (``mjcf`` and the
+    adapter keys of :func:`sim.assets.mjcf_robot`; the path is relative to the working directory, "~" and
+    environment variables expanded). The file is checked when the scenario loads."""
 
-    name: str = "arm7"
+    name: str = ""
+    mjcf: str = ""
+    gripper_actuator: str = ""
+    gripper_open: float | None = None
+    gripper_closed: float | None = None
+    ee_site: str = ""
+    ee_body: str = ""
+    ee_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    base_body: str = ""
+    finger_bodies: tuple[str, ...] = ()
+    velocity_limits: tuple[float, ...] = ()
+    mount_pos: tuple[float, float, float] | None = None
+    mount_yaw_deg: float = 0.0
+    elliptic_friction: bool = True
+    gripper_gain_scale: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.name not in ROBOT_ADAPTERS:
+        if self.mjcf:
+            if self.name:
+                raise ValueError(f"give name (a built-in: {', '.join(ROBOT_ADAPTERS)}) or mjcf (a file), not both")
+            if self.gripper_open is None or self.gripper_closed is None or not self.gripper_actuator:
+                raise ValueError("mjcf needs gripper_actuator, gripper_open and gripper_closed (its control values)")
+            self.adapter  # load and check the file now, before any work  # noqa: B018
+        elif self.name not in ("", *ROBOT_ADAPTERS):
             raise ValueError(f"name must be one of {', '.join(ROBOT_ADAPTERS)}, got {self.name!r}")
+
+    @functools.cached_property
+    def adapter(self) -> RobotAdapter:
+        """The robot's adapter (the built-in's, or the file's, checked)."""
+        if not self.mjcf:
+            return ROBOT_ADAPTERS[self.name or DEFAULT_ROBOT]
+        return mjcf_robot(self.mjcf, gripper_actuator=self.gripper_actuator, gripper_open=self.gripper_open,
+                          gripper_closed=self.gripper_closed, ee_site=self.ee_site, ee_body=self.ee_body,
+                          ee_offset_m=self.ee_offset_m, base_body=self.base_body, finger_bodies=self.finger_bodies,
+                          velocity_limits=self.velocity_limits, mount_pos=self.mount_pos,
+                          mount_yaw_deg=self.mount_yaw_deg, elliptic_friction=self.elliptic_friction,
+                          gripper_gain_scale=self.gripper_gain_scale)
 
 
 @dataclass(frozen=True)
@@ -270,5 +306,5 @@ def build_task(scenario: Scenario, seed: int, data_root: str | Path | None = Non
               "predictor_params": dict(scenario.predictor.params)}
     if scenario.scenario.task == "handover":
         return HandoverTask(clip, clip.skeleton, scenario.perception, scenario.predictor.name, scenario.handover,
-                            robot=ROBOT_ADAPTERS[scenario.robot.name], **kwargs)
+                            robot=scenario.robot.adapter, **kwargs)
     return TeleopTask(clip, clip.skeleton, scenario.perception, scenario.predictor.name, scenario.teleop, **kwargs)

@@ -1,6 +1,7 @@
 """Scenarios: strict validation with clear errors, byte-identical metrics per seed, outputs, resumable sweeps."""
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 from sim.cli import main
 from sim.runner import cell_name, run_sweep
 from sim.scenario import load_scenario, parse_scenario
-from unimask.config import ConfigError
+from unimask.config import ConfigError, load_toml
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 BASE = {"scenario": {"name": "t", "task": "handover"}, "perception": {"line_of_sight": False}}
@@ -17,6 +18,9 @@ BASE = {"scenario": {"name": "t", "task": "handover"}, "perception": {"line_of_s
 
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.name)
 def test_shipped_scenarios_validate(path):
+    robot_file = load_toml(path).get("robot", {}).get("mjcf")
+    if robot_file and not Path(os.path.expandvars(robot_file)).expanduser().is_file():
+        pytest.skip(f"{path.name} runs the robot file {robot_file}, absent here (see the scenario's comments)")
     scenario, _ = load_scenario(path)
     assert scenario.name == path.stem
 

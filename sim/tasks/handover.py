@@ -205,16 +205,20 @@ class HandoverTask:
         self.object_shape = config.object_shape if config.object_shape != "random" else \
             OBJECT_SHAPES[int(draw.integers(len(OBJECT_SHAPES)))]
         self.object_mass_kg = float(draw.uniform(*config.object_mass_kg))
-        scene = build_scene(robot.robot, skeleton, clip, human_position=human_position, extend=self._add_object)
+        scene = build_scene(robot, skeleton, clip, human_position=human_position, extend=self._add_object)
         self.model, self.data, self.replay = scene
         robot.configure(self.model)
         self.substeps = max(1, round(self.dt / self.model.opt.timestep))
         self.arm = ArmRetargeter(self.model, self.data, robot.ee_site, velocity_limits=robot.velocity_limits or None,
-                                 control_dt=self.dt)
+                                 control_dt=self.dt,
+                                 gripper_actuator=(robot.gripper_actuator, *robot.gripper_ctrl)
+                                 if robot.gripper_actuator else None)
         self._arm_dofs = [self.model.jnt_dofadr[self.model.joint(n).id] for n in self.arm.arm_joints]
         self._object_body = self.model.body("handover_object").id
         self._object_geom = self.model.geom("handover_object").id
-        self._finger_geoms = [self.model.geom(name).id for name in robot.finger_geoms]
+        # finger geom → its finger (body): a finger may have several collision geoms (Menagerie's pads)
+        self._finger_of_geom = {self.model.geom(name).id: int(self.model.geom(name).bodyid[0])
+                                for name in robot.finger_geoms}
         self._finger_qadr = [self.model.jnt_qposadr[self.model.joint(name).id] for name in robot.finger_joints]
         self._weld = self.model.equality("handover_grip").id
         self._holder = self.model.body_mocapid[self.model.body("handover_holder").id]
@@ -463,11 +467,12 @@ class HandoverTask:
     # -- rules --
 
     def _fingers_on_object(self) -> int:
+        """How many fingers (bodies, not geoms) touch the object."""
         touching = set()
         for contact in self.data.contact[: self.data.ncon]:
-            pair = {int(contact.geom1), int(contact.geom2)}
-            if self._object_geom in pair:
-                touching |= pair & set(self._finger_geoms)
+            for geom, other in ((contact.geom1, contact.geom2), (contact.geom2, contact.geom1)):
+                if other == self._object_geom and int(geom) in self._finger_of_geom:
+                    touching.add(self._finger_of_geom[int(geom)])
         return len(touching)
 
     def _fingers_shut(self) -> bool:

@@ -9,7 +9,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from sim.assets import load_scene_spec
+from sim.assets import RobotAdapter, load_scene_spec
 from sim.human import HumanReplay, MotionClip, attach_human
 from unimask.skeleton import Skeleton
 
@@ -22,12 +22,12 @@ class Scene(NamedTuple):
     replay: HumanReplay
 
 
-def build_scene(robot: str, skeleton: Skeleton, clip: MotionClip, *, human_position: tuple[float, float] = (0.0, 0.0),
+def build_scene(robot: str | RobotAdapter, skeleton: Skeleton, clip: MotionClip, *, human_position: tuple[float, float] = (0.0, 0.0),
                 human_yaw_deg: float = 0.0, extend: Callable[[mujoco.MjSpec], None] | None = None) -> Scene:
-    """Compile the scene with ``robot`` ("arm7" or "avatar") and the human replaying ``clip``.
+    """Compile the scene with ``robot`` and the human replaying ``clip``.
 
     Args:
-        robot: which robot the scene holds.
+        robot: which robot the scene holds: a built-in's name or a robot adapter (:func:`sim.assets.mjcf_robot`).
         skeleton: the clip's skeleton (the MJCF human is built from it).
         clip: the motion, in the skeleton's y-up frame.
         human_position: (x, y) of the clip's origin on the floor [m].

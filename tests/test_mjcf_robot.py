@@ -1,0 +1,110 @@
+"""Any MJCF robot by path: normalised collision bits and geom groups, prefixed names, checked adapters."""
+
+import os
+import re
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from sim.assets import MJCF_PREFIX, load_scene_spec, mjcf_robot
+from sim.occlusion import OCCLUDING_GEOM_GROUPS
+from sim.panda import panda_xml
+from sim.scenario import parse_scenario
+from unimask.config import ConfigError
+
+MENAGERIE_PANDA = Path(os.environ.get("UNIMASK_PANDA_XML", "~/robots/franka_emika_panda/panda.xml")).expanduser()
+GRIPPER = {"gripper_actuator": "gripper", "gripper_open": 0.04, "gripper_closed": 0.0}
+
+
+@pytest.fixture
+def menagerie_like(tmp_path) -> Path:
+    """The built-in Panda written the way Menagerie writes robots: collision geoms in group 3 with
+    contype = conaffinity = 1 (they would never touch the human), some geoms unnamed, no grasp site."""
+    text = panda_xml()
+    text = text.replace('conaffinity="3"', 'contype="1" conaffinity="1"').replace('group="1"', 'group="3"')
+    text = text.replace('name="link3_c" ', "")
+    text = re.sub(r'<site name="grasp"[^>]*/>', "", text)
+    path = tmp_path / "panda_menagerie_style.xml"
+    path.write_text(text)
+    return path
+
+
+def _scene(adapter):
+    model = load_scene_spec(adapter).compile()
+    return model, mujoco.MjData(model)
+
+
+def test_a_robot_by_path_is_normalised_and_prefixed(menagerie_like):
+    assert 'conaffinity="1"' in menagerie_like.read_text() and 'group="3"' in menagerie_like.read_text()
+    adapter = mjcf_robot(menagerie_like, ee_body="hand", ee_offset_m=(0, 0, 0.0884), **GRIPPER)
+    model, data = _scene(adapter)
+    robot = [g for g in range(model.ngeom) if model.geom(g).name.startswith(MJCF_PREFIX)]
+    assert len(robot) > 10 and adapter.base_body == "robot/link0" and adapter.ee_site == "robot/grasp_site"
+    assert all(model.geom_group[g] == 1 for g in robot)  # every robot geom blocks a line of sight
+    colliding = [g for g in robot if model.geom_contype[g] or model.geom_conaffinity[g]]
+    assert colliding and all(model.geom_conaffinity[g] & 2 for g in colliding)  # touches the human (contype 2)
+    assert all(model.geom(g).name for g in robot)  # unnamed geoms got their body's name
+    assert adapter.finger_joints == ("robot/finger_joint1", "robot/finger_joint2")
+    # A ray from above onto the second link hits the robot with the line-of-sight group filter.
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    mujoco.mj_forward(model, data)
+    top = data.body("robot/link1").xpos + [0.0, 0.0, 1.0]
+    geomid = np.array([-1], dtype=np.int32)
+    distance = mujoco.mj_ray(model, data, top, np.array([0.0, 0.0, -1.0]), np.array(OCCLUDING_GEOM_GROUPS, np.uint8),
+                             1, -1, geomid)
+    assert distance > 0 and model.geom(geomid[0]).name.startswith(MJCF_PREFIX)
+
+
+def test_a_robot_by_path_hands_over_with_its_gripper_actuator(menagerie_like):
+    from sim.tasks.common import PerceptionConfig
+    from sim.tasks.handover import HandoverConfig, HandoverTask
+    from unimask.data.synthetic import reach_handover
+
+    adapter = mjcf_robot(menagerie_like, ee_body="hand", ee_offset_m=(0, 0, 0.0884), mount_pos=(1.1, 0.0, 0.75),
+                         mount_yaw_deg=180.0, name="lab-panda", **GRIPPER)
+    clip = reach_handover(duration=13.5, seed=0)
+    task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle",
+                        HandoverConfig(object_shape="cylinder", object_mass_kg=(0.5, 0.5)), robot=adapter)
+    np.testing.assert_allclose(task.model.body("robot/link0").pos, [1.1, 0.0, 0.75], atol=1e-9)
+    while not task.done:
+        task.step()
+    metrics = task.metrics()
+    assert metrics["robot"] == "lab-panda" and metrics["outcome"] == "success"
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"ee_body": "palm"}, r"ee_body = 'palm': .* has no such body; it has: world, link0, link1"),
+    ({"ee_body": "hand", "gripper_actuator": "grip"}, r"gripper_actuator = 'grip': .*it has: actuator1"),
+    ({"ee_body": "hand", "gripper_open": 0.5}, r"gripper_open = 0.5 is outside 'gripper''s ctrlrange 0 .. 0.04"),
+    ({}, "give exactly one of ee_site"),
+    ({"ee_body": "hand", "base_body": "left_finger"}, "base_body 'left_finger' is not above"),
+    ({"ee_body": "hand", "velocity_limits": (1.0, 2.0)}, "velocity_limits has 2 values; the arm has 7 joints"),
+    ({"ee_body": "hand", "finger_bodies": ("thumb",)}, "finger_bodies = 'thumb'"),
+])
+def test_a_bad_adapter_names_the_key_and_lists_what_the_file_has(menagerie_like, change, message):
+    with pytest.raises(ValueError, match=message):
+        mjcf_robot(menagerie_like, **{**GRIPPER, **change})
+
+
+def test_a_scenario_with_a_missing_robot_file_fails_on_load_naming_the_key(tmp_path):
+    data = {"scenario": {"name": "t", "task": "handover"},
+            "robot": {"mjcf": str(tmp_path / "nowhere.xml"), "ee_body": "hand", **GRIPPER}}
+    with pytest.raises(ConfigError, match=r"bad.toml: invalid \[robot\]: mjcf '.*nowhere.xml': no such file"):
+        parse_scenario(data, "bad.toml")
+    data["robot"]["name"] = "panda"
+    with pytest.raises(ConfigError, match="give name .* or mjcf .*, not both"):
+        parse_scenario(data, "bad.toml")
+
+
+@pytest.mark.skipif(not MENAGERIE_PANDA.is_file(), reason=f"Menagerie's panda.xml not found at {MENAGERIE_PANDA} "
+                    "(set UNIMASK_PANDA_XML; a copy: github NikonPic/mjctrl, folder franka_emika_panda)")
+def test_menagerie_panda_by_path_loads_with_its_tendon_gripper():
+    adapter = mjcf_robot(MENAGERIE_PANDA, ee_body="hand", ee_offset_m=(0, 0, 0.1034), gripper_actuator="actuator8",
+                         gripper_open=255, gripper_closed=0, gripper_gain_scale=20)
+    model, data = _scene(adapter)
+    assert adapter.robot == "mjcf:panda" and model.actuator("robot/actuator8").trntype == mujoco.mjtTrn.mjTRN_TENDON
+    # the gain scale multiplies stiffness and damping, so the servo's set point is unchanged
+    np.testing.assert_allclose(model.actuator("robot/actuator8").biasprm[1:3], [-2000.0, -200.0])
+    assert all(model.geom_group[g] == 1 for g in range(model.ngeom) if model.geom(g).name.startswith(MJCF_PREFIX))
