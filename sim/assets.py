@@ -103,6 +103,21 @@ class RobotAdapter:
     gripper_ctrl: tuple[float, ...] = ()
     source: MjcfSource | None = None
 
+    def check(self, model: mujoco.MjModel) -> None:
+        """Raise ValueError naming the first part this adapter names that ``model`` lacks (listing what it has)."""
+        kinds = (("base_body", mujoco.mjtObj.mjOBJ_BODY, model.nbody, (self.base_body,)),
+                 ("ee_site", mujoco.mjtObj.mjOBJ_SITE, model.nsite, (self.ee_site,)),
+                 ("finger_geoms", mujoco.mjtObj.mjOBJ_GEOM, model.ngeom, self.finger_geoms),
+                 ("finger_joints", mujoco.mjtObj.mjOBJ_JOINT, model.njnt, self.finger_joints),
+                 ("gripper_actuator", mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu,
+                  (self.gripper_actuator,) if self.gripper_actuator else ()))
+        for key, obj, count, names in kinds:
+            for name in names:
+                if mujoco.mj_name2id(model, obj, name) < 0:
+                    valid = [mujoco.mj_id2name(model, obj, i) for i in range(count)]
+                    raise ValueError(f"robot {self.robot!r}: {key} {name!r} is not in the model; "
+                                     f"{obj.name[6:].lower()}s: {', '.join(n for n in valid if n)}")
+
     def configure(self, model: mujoco.MjModel) -> None:
         """Apply the robot's simulation options to a compiled scene."""
         if self.elliptic_friction:
@@ -141,7 +156,7 @@ PANDA = RobotAdapter("panda", "link0", "grasp", ("left_finger_pad", "right_finge
                      ("finger_joint1", "finger_joint2"), velocity_limits=tuple(v for _, v, _ in PANDA_LIMITS),
                      elliptic_friction=True)
 ROBOT_ADAPTERS = {"arm7": ARM7, "panda": PANDA}
-DEFAULT_ROBOT = "arm7"  # the handover's robot when a scenario names none
+DEFAULT_ROBOT = "panda"  # the handover's robot when a scenario names none
 ROBOTS = ("arm7", "panda", "avatar")
 _FILES = {"scene": "scene.xml", "arm7": "arm7.xml", "avatar": "avatar.xml"}
 _MOUNT_FRAME = {"arm7": "robot_mount", "panda": "robot_mount", "avatar": None}  # None: the world origin

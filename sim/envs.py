@@ -152,9 +152,7 @@ class HandoverEnv(_TestbedEnv):
         model = task.model
         for name, q in zip(arm.arm_joints, action[:7]):
             ctrl[_actuator_of(model, name)] = q
-        for name, q in zip(arm.gripper_joints, arm.gripper_targets(float(np.clip(action[7], 0.0, 1.0)))):
-            ctrl[_actuator_of(model, name)] = q
-        task.act(ctrl)
+        task.act(arm.with_gripper(ctrl, float(np.clip(action[7], 0.0, 1.0))))
         terminated = task.done
         if not terminated:
             self._push(task.perceive())

@@ -246,6 +246,7 @@ def _iterate(
     damping: float,
     done: Callable[[], bool],
     step_tolerance: float,
+    constraints: Sequence[mink.Task] = (),
 ) -> int:
     """Run up to ``iterations`` IK steps; stop early when ``done()`` or the step is below ``step_tolerance``.
 
@@ -255,7 +256,8 @@ def _iterate(
     for i in range(iterations):
         if done():
             return i
-        velocity = mink.solve_ik(configuration, tasks, IK_DT, IK_SOLVER, damping=damping, limits=limits)
+        velocity = mink.solve_ik(configuration, tasks, IK_DT, IK_SOLVER, damping=damping, limits=limits,
+                                 constraints=constraints or None)
         configuration.integrate_inplace(velocity, IK_DT)
         if float(np.max(np.abs(velocity))) * IK_DT < step_tolerance:
             return i + 1
@@ -276,6 +278,8 @@ class ArmCommand(NamedTuple):
         clamped: True when the requested target lay beyond the reach and was projected onto it.
         position_error: distance from the end effector to ``target_pos_world`` at the IK solution [m].
         iterations: IK iterations run in this call.
+        collision_engaged: a collision-avoidance pair was within the detection distance at the solution (its
+            row was in the QP).
     """
 
     joint_targets: np.ndarray
@@ -285,6 +289,7 @@ class ArmCommand(NamedTuple):
     clamped: bool
     position_error: float
     iterations: int
+    collision_engaged: bool = False
 
 
 class ArmRetargeter:
@@ -330,6 +335,8 @@ class ArmRetargeter:
         velocity_limits: Sequence[float] | None = None,
         control_dt: float | None = None,
         gripper_actuator: tuple[str, float, float] | None = None,
+        avoid: Sequence[tuple[Sequence[int], Sequence[int], float]] = (),
+        detection_distance_m: float = 0.15,
     ) -> None:
         """Set up the IK problem.
 
@@ -354,6 +361,10 @@ class ArmRetargeter:
             control_dt: the control period the limits refer to [s] (needed with ``velocity_limits``).
             gripper_actuator: (name, open ctrl, closed ctrl) of one actuator that drives every finger (a
                 tendon actuator, as in Menagerie's Panda); None: each finger joint's own position actuator.
+            avoid: (robot geom ids, other geom ids, minimum distance [m]) groups for mink's
+                ``CollisionAvoidanceLimit``: no IK step brings a pair closer than the distance (pairs in
+                contact may not come closer). The other geoms are seen where the simulation has them now.
+            detection_distance_m: pairs farther apart than this are left out of the QP [m].
 
         Raises:
             ValueError: an unknown site (listing the valid ones), an arm without two joints, a bad setting.
@@ -364,10 +375,8 @@ class ArmRetargeter:
             raise ValueError(f"iterations must be >= 1, got {iterations}")
         self.model, self.data = model, data
         self.ee_site = ee_site
-        ee_body = int(model.site_bodyid[_site_id(model, ee_site)])
-        self._copy = _KinematicCopy(model, _top_body(model, ee_body))
-        self.ik_model = ik = self._copy.model
-        self._site = ik.site(ee_site).id
+        self.ik_model = ik = model
+        self._site = _site_id(model, ee_site)
         chain = _chain_joints(ik, int(ik.site_bodyid[self._site]))
         if len(chain) < 2:
             raise ValueError(f"site {ee_site!r} has {len(chain)} joints between it and the world; an arm needs 2+")
@@ -397,11 +406,18 @@ class ArmRetargeter:
         self.orientation_tolerance = orientation_tolerance
         self._orientation_active = False
         self.orientation_cost = orientation_cost
-        self.configuration = mink.Configuration(ik, self._copy.to_copy(data.qpos))
+        arm_dofs = ik.jnt_dofadr[chain]
+        limited = [j for j in range(ik.njnt) if ik.jnt_limited[j] and int(ik.jnt_type[j]) in _ACTUATED_JOINT_TYPES]
+        self._limited_qadr, self._limited_range = ik.jnt_qposadr[limited], ik.jnt_range[limited]
+        self.configuration = mink.Configuration(ik, self._ik_qpos(data.qpos, data.qpos))
         self._ee_task = mink.FrameTask(ee_site, "site", position_cost=position_cost, orientation_cost=0.0,
                                        lm_damping=0.1)
-        self._posture = mink.PostureTask(ik, cost=posture_cost)
-        self._posture.set_target(self._copy.to_copy(data.qpos if posture_qpos is None else posture_qpos))
+        posture_costs = np.zeros(ik.nv)
+        posture_costs[arm_dofs] = posture_cost
+        self._posture = mink.PostureTask(ik, cost=posture_costs)
+        self._posture.set_target(np.array(data.qpos if posture_qpos is None else posture_qpos, dtype=np.float64))
+        # Everything but the arm is frozen: the human, the object and the fingers are where the simulation has them.
+        self._frozen = [mink.DofFreezingTask(ik, dof_indices=[d for d in range(ik.nv) if d not in set(arm_dofs)])]
         self._limits = [mink.ConfigurationLimit(ik)]
         if velocity_limits is not None:
             if control_dt is None or len(velocity_limits) != len(self.arm_joints):
@@ -410,6 +426,11 @@ class ArmRetargeter:
             per_step = {name: float(v) * control_dt / (iterations * IK_DT)
                         for name, v in zip(self.arm_joints, velocity_limits)}
             self._limits.append(mink.VelocityLimit(ik, per_step))
+        self.collision_limits = [
+            mink.CollisionAvoidanceLimit(ik, [(list(robot), list(other))], minimum_distance_from_collisions=distance,
+                                         collision_detection_distance=detection_distance_m)
+            for robot, other, distance in avoid if len(robot) and len(other)]
+        self._limits += self.collision_limits
         self.reach = self._measure_reach() if reach is None else float(reach)
         self.reach_margin = reach_margin
 
@@ -436,7 +457,17 @@ class ArmRetargeter:
 
     def reset(self, qpos: npt.ArrayLike | None = None) -> None:
         """Restart the warm start from ``qpos`` (nq,), or from the simulation's current ``data.qpos``."""
-        self.configuration.update(self._copy.to_copy(self.data.qpos if qpos is None else qpos))
+        qpos = self.data.qpos if qpos is None else qpos
+        self.configuration.update(self._ik_qpos(qpos, qpos))
+
+    def _ik_qpos(self, arm_qpos: npt.ArrayLike, world_qpos: npt.ArrayLike) -> np.ndarray:
+        """The IK configuration: the arm from ``arm_qpos`` (the warm start), everything else from ``world_qpos``
+        (the simulation now), limited hinge and slide joints inside their ranges (a finger pressed a hair past
+        its stop would make the frozen QP infeasible)."""
+        q = np.array(world_qpos, dtype=np.float64)
+        q[self._arm_qadr] = np.asarray(arm_qpos)[self._arm_qadr]
+        q[self._limited_qadr] = np.clip(q[self._limited_qadr], *self._limited_range.T)
+        return q
 
     def clamp(self, target_pos_world: npt.ArrayLike) -> tuple[np.ndarray, bool]:
         """Project a target onto the reach sphere if it lies outside; returns (target [m], clamped)."""
@@ -472,6 +503,7 @@ class ArmRetargeter:
         Raises:
             ValueError: a non-finite or malformed target, a bad gripper command.
         """
+        self.configuration.update(self._ik_qpos(self.configuration.q, self.data.qpos))
         target, clamped = self.clamp(target_pos_world)
         gripper_targets = self.gripper_targets(gripper)
         if target_quat_world is None:
@@ -483,14 +515,24 @@ class ArmRetargeter:
         self._ee_task.set_target(mink.SE3.from_rotation_and_translation(rotation, target))
         self._orientation_active = target_quat_world is not None
         steps = _iterate(self.configuration, [self._ee_task, self._posture], self._limits,
-                         self.iterations if iterations is None else iterations, self.damping, self._converged, 1e-7)
+                         self.iterations if iterations is None else iterations, self.damping, self._converged, 1e-7,
+                         self._frozen)
         joint_targets = self.configuration.q[self._arm_qadr]
-        ctrl = _ctrl_for(self.model, _ctrl_for(self.model, self.data.ctrl, self._arm_act, joint_targets),
-                         self._grip_act, gripper_targets[self._grip_driven])
+        ctrl = self.with_gripper(_ctrl_for(self.model, self.data.ctrl, self._arm_act, joint_targets), gripper)
+        return ArmCommand(joint_targets, gripper_targets, ctrl, target, clamped, self._position_error(), steps,
+                          self._collision_engaged())
+
+    def _collision_engaged(self) -> bool:
+        return any(np.isfinite(limit.compute_qp_inequalities(self.configuration, IK_DT).h).any()
+                   for limit in self.collision_limits)
+
+    def with_gripper(self, ctrl: np.ndarray, gripper: str | float) -> np.ndarray:
+        """A copy of the ctrl vector with the gripper's actuators set for "open", "closed" or a fraction."""
+        ctrl = _ctrl_for(self.model, ctrl, self._grip_act, self.gripper_targets(gripper)[self._grip_driven])
         if self._gripper_actuator is not None:
             actuator, open_ctrl, closed_ctrl = self._gripper_actuator
             ctrl[actuator] = closed_ctrl + self._gripper_fraction(gripper) * (open_ctrl - closed_ctrl)
-        return ArmCommand(joint_targets, gripper_targets, ctrl, target, clamped, self._position_error(), steps)
+        return ctrl
 
     def gripper_targets(self, gripper: str | float) -> np.ndarray:
         """(n_grip,) finger joint targets [m] for "open", "closed" or an opening fraction in [0, 1]."""

@@ -10,7 +10,7 @@ keys, types, defaults and ranges is ``docs/scenarios.md``):
 - ``[perception]``: :class:`sim.tasks.common.PerceptionConfig`.
 - ``[predictor]``: ``name`` (a baseline, a shipped checkpoint or a checkpoint file).
 - ``[handover]``: :class:`sim.tasks.handover.HandoverConfig`; ``[teleop]``: :class:`sim.tasks.teleop.TeleopConfig`.
-- ``[robot]``: the handover's manipulator: ``name`` ("arm7", the default, or "panda"), or ``mjcf`` (a file)
+- ``[robot]``: the handover's manipulator: ``name`` ("panda", the default, or "arm7"), or ``mjcf`` (a file)
   with its adapter keys (:class:`RobotConfig`).
 - ``[sweep]``: ``seeds`` (how many, from ``scenario.seed`` on) and ``grid``, a table of dotted keys to
   lists of values, e.g. ``"perception.burst_p" = [0.0, 0.3]``.

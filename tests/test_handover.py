@@ -49,12 +49,12 @@ def test_timeout_when_the_robot_never_gets_there():
 
 
 def test_robot_touching_the_human_is_a_contact_failure():
-    task = _task(position=(0.45, 0.0))  # the human one step closer to the table
+    # the human one step closer to the table; without the IK's clearance the arm may be driven into them
+    task = _task(HandoverConfig(ik_human_clearance_m=0.0), position=(0.45, 0.0))
     task.perceive()
     chest = task.data.xpos[task.replay.layout.body_ids[task.skeleton.index("Spine1")]].copy()
-    command = task.arm.solve(chest, iterations=60)  # drive the gripper into the chest
-    for _ in range(25):
-        task.act(command.ctrl)
+    for _ in range(40):  # drive the gripper into the chest (each solve moves the joints at most at their limits)
+        task.act(task.arm.solve(chest).ctrl)
         if task.done:
             break
     assert task.outcome == "contact"
@@ -105,7 +105,7 @@ def test_an_object_striking_the_waiting_arm_is_reported():
     task = _task()
     task.perceive()
     # Move the held object onto the waiting gripper: the robot has not started its approach.
-    task.data.mocap_pos[task._holder] = task.data.geom("palm").xpos
+    task.data.mocap_pos[task._holder] = task.data.geom("hand_c").xpos
     for _ in range(5):
         task.act(task.data.ctrl.copy())
     m = task.metrics()
@@ -114,12 +114,11 @@ def test_an_object_striking_the_waiting_arm_is_reported():
 
 
 def test_safety_metrics_see_every_robot_geom_not_only_the_gripper():
-    task = _task(position=(0.45, 0.0))
+    task = _task(HandoverConfig(ik_human_clearance_m=0.0), position=(0.45, 0.0))
     task.perceive()
     chest = task.data.xpos[task.replay.layout.body_ids[task.skeleton.index("Spine1")]].copy()
-    command = task.arm.solve(chest, iterations=60)
-    for _ in range(25):
-        task.act(command.ctrl)
+    for _ in range(40):
+        task.act(task.arm.solve(chest).ctrl)
         if task.done:
             break
     m = task.metrics()
@@ -136,9 +135,7 @@ def test_opening_the_gripper_after_release_is_a_drop():
     while task.human_holds and not task.done:
         task.step()
     assert task.outcome is None  # released, not yet held long enough
-    ctrl = task.data.ctrl.copy()
-    for name, q in zip(task.arm.gripper_joints, task.arm.gripper_targets("open")):
-        ctrl[task.model.actuator(name.replace("_joint", "")).id] = q
+    ctrl = task.arm.with_gripper(task.data.ctrl, "open")
     while not task.done:
         task.act(ctrl)
     assert task.outcome == "drop"
@@ -223,10 +220,33 @@ def test_the_task_names_robot_parts_only_through_the_adapter():
     from sim.assets import ARM7
 
     clip = reach_handover(duration=13.5, seed=0)
-    with pytest.raises(ValueError, match="no site 'tool0'; sites: .*ee"):  # the adapter's name is the one used
+    with pytest.raises(ValueError, match="robot 'arm7': ee_site 'tool0' is not in the model; sites: .*ee"):  # the adapter's name is the one used
         HandoverTask(clip, clip.skeleton, CLEAN, "zero-velocity", robot=dataclasses.replace(ARM7, ee_site="tool0"))
     task = HandoverTask(clip, clip.skeleton, CLEAN, "zero-velocity", robot=ARM7)
     assert task.robot is ARM7 and len(task._robot_geoms) > 5
     _run(task)
     m = task.metrics()  # arm7 declares no joint velocity limits: the peak speed alone
     assert m["peak_joint_speed_rad_s"] > 0 and m["peak_joint_speed_fraction"] is None
+
+
+def _arm_human_distance(task) -> float:
+    arm, human, _ = task._avoided_pairs()[0]
+    fromto = np.zeros(6)
+    return min(mujoco.mj_geomDistance(task.model, task.data, int(a), int(h), 1.0, fromto) for a in arm for h in human)
+
+
+@pytest.mark.parametrize("clearance", [0.0, 0.05])
+def test_collision_aware_ik_keeps_the_arm_links_off_the_human(clearance):
+    task = _task(HandoverConfig(ik_human_clearance_m=clearance), position=(0.45, 0.0))
+    task.perceive()
+    beside = task.data.xpos[task.replay.layout.body_ids[task.skeleton.index("Spine1")]] + [0.0, 0.3, -0.3]
+    closest, engaged = np.inf, 0
+    while not task.done and task.step_index < 60:  # aim the gripper past the human: the links follow it in
+        command = task.arm.solve(beside)
+        engaged += command.collision_engaged
+        task.act(command.ctrl)
+        closest = min(closest, _arm_human_distance(task))
+    if clearance:
+        assert engaged > 10 and closest > clearance - 0.01, closest
+    else:
+        assert engaged == 0 and closest < clearance + 0.02, closest

@@ -293,15 +293,17 @@ def _scene_with_extra_tree(robot: str) -> mujoco.MjModel:
     return spec.compile()
 
 
-def test_arm_ik_runs_on_the_arm_alone_in_a_crowded_scene() -> None:
+def test_arm_ik_runs_on_the_simulated_model_and_moves_only_the_arm() -> None:
     model = _scene_with_extra_tree("arm7")
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
     mujoco.mj_forward(model, data)
     ik = ArmRetargeter(model, data)
-    assert ik.ik_model.nv == 9 and model.nv > 60
+    assert ik.ik_model is model and model.nv > 60
     command = ik.solve(REACHABLE_WORLD[1], iterations=60)
     assert command.position_error < 1e-3
+    moved = np.flatnonzero(np.abs(ik.configuration.q - data.qpos) > 1e-9)
+    assert set(moved) <= set(ik._arm_qadr.tolist()) and len(moved) >= 3  # the extra tree and fingers stay put
     data.ctrl[:] = command.ctrl
     for _ in range(round(PHYSICS_S / model.opt.timestep)):
         mujoco.mj_step(model, data)

@@ -53,7 +53,7 @@ from typing import Literal, NamedTuple
 import mujoco
 import numpy as np
 
-from sim.assets import ARM7, RobotAdapter
+from sim.assets import PANDA, RobotAdapter
 from sim.human import human_contacts
 from sim.retarget import ArmRetargeter
 from sim.safety import SafetyMonitor, SsmParameters, subtree_geoms
@@ -106,6 +106,9 @@ class HandoverConfig:
         object_height_m: cylinder and box height [m].
         object_mass_kg: (lo, hi): the mass is drawn uniformly in this range from the seed [kg].
         ssm: the separation-monitoring parameters of the safety metrics.
+        ik_human_clearance_m: the IK keeps the arm's links (not the gripper, which must meet the hand) at least
+            this far from the human's body (mink ``CollisionAvoidanceLimit``); 0 switches it off [m].
+        ik_table_clearance_m: the same between every moving robot geom and the table; 0 switches it off [m].
     """
 
     hand: Literal["right", "left"] = "right"
@@ -133,6 +136,8 @@ class HandoverConfig:
     object_height_m: float = 0.16
     object_mass_kg: tuple[float, float] = (0.2, 1.5)
     ssm: SsmParameters = SsmParameters()
+    ik_human_clearance_m: float = 0.05
+    ik_table_clearance_m: float = 0.01
 
     def __post_init__(self) -> None:
         if self.hand not in ("right", "left"):
@@ -151,7 +156,8 @@ class HandoverConfig:
                             "object_offset_m": (0.0, 0.5, "[m]"), "object_radius_m": (0.005, 0.04, "[m]"),
                             "object_height_m": (0.02, 0.5, "[m]"), "object_mass_kg": (0.001, 5.0, "[kg]"),
                             "goal_m": (-1.0, 1.0, "[m]"), "goal_tolerance_m": (0.005, 0.5, "[m]"),
-                            "goal_hold_s": (0.0, 5.0, "[s]"), "ready_m": (0.0, 1.0, "[m]")})
+                            "goal_hold_s": (0.0, 5.0, "[s]"), "ready_m": (0.0, 1.0, "[m]"),
+                            "ik_human_clearance_m": (0.0, 0.5, "[m]"), "ik_table_clearance_m": (0.0, 0.5, "[m]")})
 
 
 class HandoverStep(NamedTuple):
@@ -192,7 +198,7 @@ class HandoverTask:
     def __init__(self, clip, skeleton: Skeleton, perception: PerceptionConfig | None = None,
                  predictor: str = "h36m-world", config: HandoverConfig | None = None, *,
                  control_hz: float = 25.0, human_position: tuple[float, float] = (0.0, 0.0), seed: int = 0,
-                 predictor_params: dict | None = None, robot: RobotAdapter = ARM7) -> None:
+                 predictor_params: dict | None = None, robot: RobotAdapter = PANDA) -> None:
         perception, config = perception or PerceptionConfig(), config or HandoverConfig()
         self.robot = robot
         self.config, self.clip, self.skeleton, self.control_hz = config, clip, skeleton, control_hz
@@ -207,12 +213,14 @@ class HandoverTask:
         self.object_mass_kg = float(draw.uniform(*config.object_mass_kg))
         scene = build_scene(robot, skeleton, clip, human_position=human_position, extend=self._add_object)
         self.model, self.data, self.replay = scene
+        robot.check(self.model)
         robot.configure(self.model)
         self.substeps = max(1, round(self.dt / self.model.opt.timestep))
         self.arm = ArmRetargeter(self.model, self.data, robot.ee_site, velocity_limits=robot.velocity_limits or None,
                                  control_dt=self.dt,
                                  gripper_actuator=(robot.gripper_actuator, *robot.gripper_ctrl)
-                                 if robot.gripper_actuator else None)
+                                 if robot.gripper_actuator else None,
+                                 avoid=[pair for pair in self._avoided_pairs() if pair[2] > 0.0])
         self._arm_dofs = [self.model.jnt_dofadr[self.model.joint(n).id] for n in self.arm.arm_joints]
         self._object_body = self.model.body("handover_object").id
         self._object_geom = self.model.geom("handover_object").id
@@ -264,6 +272,17 @@ class HandoverTask:
                           name1="handover_object", name2="handover_holder",
                           data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0], solref=[0.01, 1.0])
 
+    def _avoided_pairs(self) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """What the IK keeps apart, and how far: arm links (not the gripper) and the human; robot and table."""
+        model, cfg = self.model, self.config
+        robot = subtree_geoms(model, self.robot.base_body)
+        moving = robot[model.body_weldid[model.geom_bodyid[robot]] != 0]
+        gripper = subtree_geoms(model, model.body(int(model.site_bodyid[model.site(self.robot.ee_site).id])).name)
+        arm = np.setdiff1d(moving, gripper)
+        human = np.array([g for g in range(model.ngeom) if model.geom(g).name.startswith("human/")], dtype=int)
+        table = np.array([g for g in range(model.ngeom) if model.geom(g).name.startswith("table")], dtype=int)
+        return [(arm, human, cfg.ik_human_clearance_m), (moving, table, cfg.ik_table_clearance_m)]
+
     def _facing_robot(self, point: np.ndarray) -> np.ndarray:
         """Upright orientation (w, x, y, z) turned about z so that the object's x axis points at the robot's
         base: the human offers a box square to the gripper, as people do."""
@@ -302,6 +321,7 @@ class HandoverTask:
         self._carry_offset = np.zeros(3)
         self.pre_approach_contact_steps, self.first_pre_approach_contact = 0, None
         self._peak_joint_speed = np.zeros(len(self._arm_dofs))
+        self.ik_collision_steps = 0
         self.perceiver.reset(self.seed)
         self.log = ForecastLog(self.skeleton.predicted, self.control_hz, self.perceiver.fps)
         self.step_index, self.phase = 0, "wait"
@@ -456,6 +476,7 @@ class HandoverTask:
         ee = self.data.site(self.robot.ee_site).xpos.copy()
         target, quat, gripper = self.policy(percept, ee)
         command = self.arm.solve(self.limit_speed(target), quat, gripper=gripper)
+        self.ik_collision_steps += command.collision_engaged
         plan_ms = (time.perf_counter() - start) * 1e3
         self.act(command.ctrl)
         return HandoverStep(
@@ -558,6 +579,8 @@ class HandoverTask:
             "first_pre_approach_contact_s": self.first_pre_approach_contact,
             **self.safety.summary(),
             **self._joint_speed_summary(),
+            # control steps at which an IK collision pair (arm-human, robot-table) was within detection range
+            "ik_collision_engaged_steps": self.ik_collision_steps,
             "handover_after_hand_arrived_s": _round(None if self.success_time is None or hold_start is None
                                                     else self.success_time - hold_start),
             "release_time_s": _round(self.release_time),
