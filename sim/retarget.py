@@ -33,6 +33,7 @@ import mink
 import mujoco
 import numpy as np
 import numpy.typing as npt
+import qpsolvers
 
 from unimask.skeleton import Skeleton
 
@@ -246,9 +247,12 @@ def _iterate(
     damping: float,
     done: Callable[[], bool],
     step_tolerance: float,
-    constraints: Sequence[mink.Task] = (),
+    dofs: np.ndarray | None = None,
 ) -> int:
     """Run up to ``iterations`` IK steps; stop early when ``done()`` or the step is below ``step_tolerance``.
+
+    Args:
+        dofs: the degrees of freedom IK may move (None: all); the others keep zero velocity.
 
     Returns:
         The number of steps taken.
@@ -256,12 +260,34 @@ def _iterate(
     for i in range(iterations):
         if done():
             return i
-        velocity = mink.solve_ik(configuration, tasks, IK_DT, IK_SOLVER, damping=damping, limits=limits,
-                                 constraints=constraints or None)
+        if dofs is None:
+            velocity = mink.solve_ik(configuration, tasks, IK_DT, IK_SOLVER, damping=damping, limits=limits)
+        else:
+            velocity = _solve_on_dofs(configuration, tasks, limits, damping, dofs)
         configuration.integrate_inplace(velocity, IK_DT)
         if float(np.max(np.abs(velocity))) * IK_DT < step_tolerance:
             return i + 1
     return iterations
+
+
+def _solve_on_dofs(configuration: mink.Configuration, tasks: Sequence[mink.Task], limits: Sequence[mink.Limit],
+                   damping: float, dofs: np.ndarray) -> np.ndarray:
+    """mink's IK step with every degree of freedom but ``dofs`` held still: mink builds the QP on the whole
+    model, and only the free variables go to the solver (the frozen ones are zero, so their columns and the
+    rows that only they enter drop out). The same solution as ``mink.solve_ik`` with a ``DofFreezingTask``
+    on the rest, about 20x cheaper to solve when the scene holds a replayed human (about 100 frozen dofs)."""
+    problem = mink.build_ik(configuration, tasks, IK_DT, damping, limits)
+    reduced = qpsolvers.Problem(problem.P[np.ix_(dofs, dofs)], problem.q[dofs])
+    if problem.G is not None:
+        G = problem.G[:, dofs]
+        keep = np.any(G != 0.0, axis=1) & np.isfinite(problem.h)
+        reduced.G, reduced.h = G[keep], problem.h[keep]
+    result = qpsolvers.solve_problem(reduced, solver=IK_SOLVER)
+    if not result.found:
+        raise mink.NoSolutionFound(IK_SOLVER)
+    velocity = np.zeros(configuration.model.nv)
+    velocity[dofs] = result.x / IK_DT
+    return velocity
 
 
 # --- Arm -------------------------------------------------------------------------------------------
@@ -416,8 +442,8 @@ class ArmRetargeter:
         posture_costs[arm_dofs] = posture_cost
         self._posture = mink.PostureTask(ik, cost=posture_costs)
         self._posture.set_target(np.array(data.qpos if posture_qpos is None else posture_qpos, dtype=np.float64))
-        # Everything but the arm is frozen: the human, the object and the fingers are where the simulation has them.
-        self._frozen = [mink.DofFreezingTask(ik, dof_indices=[d for d in range(ik.nv) if d not in set(arm_dofs)])]
+        # IK moves the arm only: the human, the object and the fingers stay where the simulation has them.
+        self._arm_dofs = np.asarray(arm_dofs, dtype=int)
         self._limits = [mink.ConfigurationLimit(ik)]
         if velocity_limits is not None:
             if control_dt is None or len(velocity_limits) != len(self.arm_joints):
@@ -516,7 +542,7 @@ class ArmRetargeter:
         self._orientation_active = target_quat_world is not None
         steps = _iterate(self.configuration, [self._ee_task, self._posture], self._limits,
                          self.iterations if iterations is None else iterations, self.damping, self._converged, 1e-7,
-                         self._frozen)
+                         self._arm_dofs)
         joint_targets = self.configuration.q[self._arm_qadr]
         ctrl = self.with_gripper(_ctrl_for(self.model, self.data.ctrl, self._arm_act, joint_targets), gripper)
         return ArmCommand(joint_targets, gripper_targets, ctrl, target, clamped, self._position_error(), steps,

@@ -331,3 +331,24 @@ def test_avatar_copy_matches_the_simulation_model() -> None:
     for site in H36M_AVATAR_MAP.error_sites:
         np.testing.assert_allclose(copy_data.site_xpos[ik.ik_model.site(site).id],
                                    data.site_xpos[model.site(site).id], atol=1e-12)
+
+
+def test_arm_ik_step_equals_mink_with_the_other_dofs_frozen() -> None:
+    """The reduced QP (arm dofs only) gives mink's solution with a DofFreezingTask on everything else."""
+    import mink
+
+    from sim.retarget import IK_DT, IK_SOLVER, _solve_on_dofs
+
+    model = _scene_with_extra_tree("arm7")
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    mujoco.mj_forward(model, data)
+    ik = ArmRetargeter(model, data, velocity_limits=[1.0] * 7, control_dt=0.04)
+    ik._ee_task.set_target(mink.SE3.from_translation(np.asarray(REACHABLE_WORLD[1])))
+    tasks = [ik._ee_task, ik._posture]
+    frozen = [d for d in range(model.nv) if d not in set(ik._arm_dofs.tolist())]
+    reference = mink.solve_ik(ik.configuration, tasks, IK_DT, IK_SOLVER, damping=ik.damping, limits=ik._limits,
+                              constraints=[mink.DofFreezingTask(model, dof_indices=frozen)])
+    reduced = _solve_on_dofs(ik.configuration, tasks, ik._limits, ik.damping, ik._arm_dofs)
+    np.testing.assert_allclose(reduced, reference, atol=1e-7)
+    assert np.abs(reduced[ik._arm_dofs]).max() > 1e-3 and not reduced[frozen].any()

@@ -22,19 +22,20 @@ class Scene(NamedTuple):
     replay: HumanReplay
 
 
-def build_scene(robot: str | RobotAdapter, skeleton: Skeleton, clip: MotionClip, *, human_position: tuple[float, float] = (0.0, 0.0),
+def build_scene(robot: str | RobotAdapter | mujoco.MjSpec, skeleton: Skeleton, clip: MotionClip, *, human_position: tuple[float, float] = (0.0, 0.0),
                 human_yaw_deg: float = 0.0, extend: Callable[[mujoco.MjSpec], None] | None = None) -> Scene:
     """Compile the scene with ``robot`` and the human replaying ``clip``.
 
     Args:
-        robot: which robot the scene holds: a built-in's name or a robot adapter (:func:`sim.assets.mjcf_robot`).
+        robot: which robot the scene holds: a built-in's name, a robot adapter (:func:`sim.assets.mjcf_robot`)
+            or a scene spec with the robot already in it (:func:`sim.humanoid.humanoid_scene_spec`).
         skeleton: the clip's skeleton (the MJCF human is built from it).
         clip: the motion, in the skeleton's y-up frame.
         human_position: (x, y) of the clip's origin on the floor [m].
         human_yaw_deg: the human's heading about +z [deg]; 0 faces +x (towards the arm).
         extend: adds task bodies (objects, markers) to the spec before it is compiled.
     """
-    spec = load_scene_spec(robot)
+    spec = robot if isinstance(robot, mujoco.MjSpec) else load_scene_spec(robot)
     attach_human(spec, skeleton)
     if extend is not None:
         extend(spec)

@@ -37,6 +37,7 @@ import mujoco
 import numpy as np
 
 from sim.human import R_WORLD_FROM_SKEL
+from sim.humanoid import humanoid_file, humanoid_scene_spec
 from sim.retarget import AvatarRetargeter
 from sim.tasks.common import (
     ForecastLog,
@@ -59,6 +60,7 @@ LIMB_SITES = {
     "right_leg": ("right_foot", "right_knee"),
 }
 _TRUNK_FRAME = ("Spine1", "LeftArm", "RightArm")
+_LIMIT_TOLERANCE_RAD = 0.01  # a joint this far past its range counts as a joint-limit violation (0.57 deg)
 
 
 @dataclass(frozen=True)
@@ -76,6 +78,9 @@ class TeleopConfig:
         jitter_s: mean of the exponential network jitter [s] (0: none).
         jitter_buffer_s: jitter buffer [s]: frames later than this are lost; adds to the latency.
         packet_loss_p: probability that a frame is lost on the link [-].
+        avatar_mjcf: a humanoid robot's MJCF file as the avatar ("" for the built-in ``assets/avatar.xml``),
+            checked when the config is made (:mod:`sim.humanoid`).
+        avatar_keypoints: that robot's keypoint table (:data:`sim.humanoid.HUMANOID_KEYPOINTS`: "g1").
     """
 
     latency_s: float = 0.2
@@ -87,8 +92,12 @@ class TeleopConfig:
     jitter_s: float = 0.0
     jitter_buffer_s: float = 0.0
     packet_loss_p: float = 0.0
+    avatar_mjcf: str = ""
+    avatar_keypoints: str = "g1"
 
     def __post_init__(self) -> None:
+        if self.avatar_mjcf:
+            humanoid_file(self.avatar_mjcf, self.avatar_keypoints)
         check_ranges(self, {"latency_s": (0.0, 1.0, "[s]"), "avatar_offset_m": (-10.0, 10.0, "[m]"),
                             "duration_s": (0.1, 600.0, "[s]"), "max_lag_s": (0.0, 2.0, "[s]"),
                             "warmup_s": (0.0, 60.0, "[s]"), "jitter_s": (0.0, 1.0, "[s]"),
@@ -180,13 +189,18 @@ class TeleopTask:
         perception, config = perception or PerceptionConfig(), config or TeleopConfig()
         self.config, self.clip, self.skeleton, self.control_hz = config, clip, skeleton, control_hz
         self.dt = 1.0 / control_hz
-        self.model, self.data, self.replay = build_scene("avatar", skeleton, clip, human_position=human_position)
+        avatar = humanoid_scene_spec(config.avatar_mjcf, config.avatar_keypoints) if config.avatar_mjcf else "avatar"
+        self.model, self.data, self.replay = build_scene(avatar, skeleton, clip, human_position=human_position)
         self.substeps = max(1, round(self.dt / self.model.opt.timestep))
         offset = (*config.avatar_offset_m, 0.0)
-        self.avatar = AvatarRetargeter(self.model, self.data, skeleton=skeleton, offset_world=offset)
+        # the avatar's root: the body the weld "avatar_root" ties to the anchor
+        root = self.model.body(self.model.eq_obj2id[self.model.equality("avatar_root").id]).name
+        self.avatar = AvatarRetargeter(self.model, self.data, skeleton=skeleton, offset_world=offset, root_body=root)
         self._anchor = self.model.body("avatar_anchor").mocapid[0]
         self.sites = self.avatar.mapping.error_sites
         self._site_ids = [self.model.site(s).id for s in self.sites]
+        joints = [self.model.joint(n).id for n in self.avatar.actuated_joints]
+        self._joint_qadr, self._joint_range = self.model.jnt_qposadr[joints], self.model.jnt_range[joints]
         total = _link_perception(perception, config, control_hz)
         pipeline = build_perception(total, self.model, self.data, self.replay.layout, skeleton, self.dt, seed)
         self.perceiver = make_perceiver(predictor, pipeline, skeleton, total.total_delay_s, self.replay,
@@ -210,6 +224,7 @@ class TeleopTask:
         self.step_index = 0
         self._avatar_track: list[np.ndarray] = []
         self._reference_track: list[np.ndarray] = []
+        self._limit_excess: list[float] = []
 
     @property
     def done(self) -> bool:
@@ -259,6 +274,8 @@ class TeleopTask:
         reference = self.reference(percept.truth)
         self._avatar_track.append(sites)
         self._reference_track.append(reference)
+        q, (lo, hi) = self.data.qpos[self._joint_qadr], self._joint_range.T
+        self._limit_excess.append(float(np.maximum(np.maximum(lo - q, q - hi), 0.0).max()))
         error = float(np.linalg.norm(sites - reference, axis=-1).mean())
         return TeleopStep(percept.t, percept, sites, reference, error, plan_ms)
 
@@ -299,6 +316,9 @@ class TeleopTask:
             "warmup_s": round(warmup * self.dt, 6),
             "tracking_error_per_limb": per_limb,
             "residual_lag_s": self.residual_lag_s(),
+            # the simulated avatar's joints beyond their ranges (the IK targets never are: ConfigurationLimit)
+            "joint_limit_violation_steps": int(sum(e > _LIMIT_TOLERANCE_RAD for e in self._limit_excess)),
+            "max_joint_limit_excess_rad": round(max(self._limit_excess, default=0.0), 6),
             "latency_s": round(self.perceiver.delay_s, 6),
             "compensated": self.config.compensate,
             "steps": self.step_index,
