@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from typing import NamedTuple
 
 import mujoco
 import numpy as np
+import threadpoolctl
 
 from sim.assets import RobotAdapter, load_scene_spec
 from sim.human import HumanReplay, MotionClip, attach_human
@@ -20,6 +22,14 @@ class Scene(NamedTuple):
     model: mujoco.MjModel
     data: mujoco.MjData
     replay: HumanReplay
+
+
+@functools.cache
+def _one_blas_thread() -> None:
+    """Limit numpy's BLAS to one thread, once per process: the control loop's IK works on small matrices
+    (about 100 x 100), which multi-threaded BLAS made 4x slower per episode, 3x with two processes on two
+    cores (measured, docs/results.md "Cost per control step")."""
+    threadpoolctl.threadpool_limits(1, user_api="blas")
 
 
 def build_scene(robot: str | RobotAdapter | mujoco.MjSpec, skeleton: Skeleton, clip: MotionClip, *, human_position: tuple[float, float] = (0.0, 0.0),
@@ -35,6 +45,7 @@ def build_scene(robot: str | RobotAdapter | mujoco.MjSpec, skeleton: Skeleton, c
         human_yaw_deg: the human's heading about +z [deg]; 0 faces +x (towards the arm).
         extend: adds task bodies (objects, markers) to the spec before it is compiled.
     """
+    _one_blas_thread()
     spec = robot if isinstance(robot, mujoco.MjSpec) else load_scene_spec(robot)
     attach_human(spec, skeleton)
     if extend is not None:
