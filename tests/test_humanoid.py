@@ -3,7 +3,6 @@
 import os
 from pathlib import Path
 
-import mujoco
 import pytest
 
 from sim.humanoid import HUMANOID_KEYPOINTS, HUMANOID_PREFIX, humanoid_scene_spec
