@@ -44,6 +44,9 @@ def build_parser() -> CliParser:
     be.add_argument("--predictor", default="h36m-world",
                     help="zero-velocity, constant-velocity, a shipped checkpoint name or a checkpoint file")
     be.add_argument("--steps", type=int, default=250)
+    be.add_argument("--ik", action="store_true", help="time the handover's arm IK instead (default scenario)")
+    be.add_argument("--robot", default="panda", choices=("panda", "arm7"), help="with --ik: the robot")
+    be.add_argument("--episodes", type=int, default=5, help="with --ik: episodes timed")
     be.add_argument("--json", type=Path, help="write the results here")
     ro = sub.add_parser("robot", help="built-in robot models")
     ro_sub = ro.add_subparsers(dest="robot_command", required=True, parser_class=CliParser)
@@ -128,9 +131,12 @@ def _cmd_compare(args) -> None:
 
 
 def _cmd_bench(args) -> None:
-    from sim.bench import bench_loop
+    from sim.bench import bench_ik, bench_loop
 
-    result = bench_loop(args.predictor, args.steps)
+    if args.ik:
+        result = [bench_ik(args.robot, args.episodes, clearance) for clearance in (0.05, 0.0)]
+    else:
+        result = bench_loop(args.predictor, args.steps)
     print(json.dumps(result, indent=2))
     if args.json:
         write_json_atomic(args.json, result)

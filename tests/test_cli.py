@@ -79,3 +79,13 @@ def test_bench_times_a_checkpoint_beside_a_preset(tmp_path, capsys):
     assert timed["latency_ms_p50"] > 0 and timed["streaming_step_ms_p50"] > 0
     assert main(["bench", "--presets", "tiny", "--checkpoints", "absent.pt", "--repeats", "1"]) != 0
     assert "absent.pt" in capsys.readouterr().err
+
+
+def test_sim_bench_ik_times_the_handover_ik_with_and_without_the_collision_limit(tmp_path, capsys):
+    from sim.cli import main as sim_main
+
+    out = tmp_path / "ik.json"
+    sim_main(["bench", "--ik", "--episodes", "1", "--json", str(out)])
+    with_limit, without = json.loads(out.read_text())
+    assert with_limit["human_clearance_m"] == 0.05 and without["collision_engaged_fraction"] == 0.0
+    assert with_limit["calls"] > 10 and without["calls"] > 10 and with_limit["iterations_per_s"] > 0
