@@ -358,17 +358,13 @@ class HandoverTask:
     def approach_rotation(self, object_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Unit approach direction (object → robot, horizontal) and the gripper quaternion (w, x, y, z).
 
-        Gripper frame: z (towards the fingertips) points at the human, y (finger travel) horizontal. A
-        parallel gripper grasps the same turned half a turn about z, so of the two the one nearer the
-        gripper's present orientation is taken (the other can cost a wrist joint its whole range).
+        Gripper frame: z (towards the fingertips) points at the human, y (finger travel) horizontal.
         """
         away = np.append(self._robot_base_xy - object_world[:2], 0.0)
         away /= max(np.linalg.norm(away), 1e-9)
         z = -away
         y = np.cross(_UP, z)
         y /= np.linalg.norm(y)
-        present_y = self.data.site(self.robot.ee_site).xmat.reshape(3, 3)[:, 1]
-        y = y if y @ present_y >= 0.0 else -y
         rotation = np.column_stack([np.cross(y, z), y, z])
         quat = np.empty(4)
         mujoco.mju_mat2Quat(quat, rotation.reshape(-1))
