@@ -1,12 +1,13 @@
 """Retargeting with mink IK: a hand target → arm joint targets; human keypoints → avatar joint targets.
 
-Both retargeters solve IK on a kinematic copy of their robot (the robot's body subtree copied out of the
-simulation's model: bodies, joints, sites, no geoms; attribute ``ik_model``), so the QP holds only the
-robot's degrees of freedom whatever else the scene contains (a replayed human adds about 100 and made each
-iteration about 50x slower). They own a :class:`mink.Configuration` on that copy, run a few
-differential-IK iterations per call (``mink.solve_ik`` with the "daqp" QP solver, tasks
-``FrameTask`` + ``PostureTask``, limit ``ConfigurationLimit``) and warm-start each call from the previous
-solution. One iteration is a full Gauss-Newton step: the QP's displacement is integrated whole
+The arm retargeter solves IK on the simulation's own model (attribute ``ik_model``), so its collision
+limit sees the human, the object and the table where the simulation has them; its QP moves the arm's
+joints only (mink builds it on the whole model, the held degrees of freedom are dropped before the solver:
+a replayed human adds about 100). The avatar retargeter solves on a kinematic copy of the avatar (its body
+subtree copied out of the model: bodies, joints, sites, no geoms), which needs no collision geometry. Each
+owns a :class:`mink.Configuration`, runs a few differential-IK iterations per call (the "daqp" QP solver,
+tasks ``FrameTask`` + ``PostureTask``, limits ``ConfigurationLimit``, for the arm also ``VelocityLimit``
+and ``CollisionAvoidanceLimit`` when given) and warm-starts each call from the previous solution. One iteration is a full Gauss-Newton step: the QP's displacement is integrated whole
 (velocity × :data:`IK_DT`). Outputs are joint targets for position actuators (``ctrl = q / gear``); the
 simulation's ``data`` is only read (initial configuration, other actuators' ctrl).
 
@@ -329,7 +330,7 @@ class ArmRetargeter:
     stretched.
 
     Attributes:
-        ik_model: the kinematic copy of the arm that IK runs on (same joint and site names).
+        ik_model: the model IK runs on: the simulation's own.
         configuration: the mink configuration on ``ik_model``: the current IK solution.
         arm_joints: names of the IK-driven joints, root first.
         gripper_joints: names of the finger joints.
