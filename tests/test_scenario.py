@@ -18,7 +18,8 @@ BASE = {"scenario": {"name": "t", "task": "handover"}, "perception": {"line_of_s
 
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.name)
 def test_shipped_scenarios_validate(path):
-    robot_file = load_toml(path).get("robot", {}).get("mjcf")
+    data = load_toml(path)
+    robot_file = data.get("robot", {}).get("mjcf") or data.get("teleop", {}).get("avatar_mjcf")
     if robot_file and not Path(os.path.expandvars(robot_file)).expanduser().is_file():
         pytest.skip(f"{path.name} runs the robot file {robot_file}, absent here (see the scenario's comments)")
     scenario, _ = load_scenario(path)
