@@ -225,6 +225,9 @@ class TeleopTask:
         self._avatar_track: list[np.ndarray] = []
         self._reference_track: list[np.ndarray] = []
         self._limit_excess: list[float] = []
+        self._rest = (self.data.ctrl.copy(), self.data.mocap_pos[self._anchor].copy(),
+                      self.data.mocap_quat[self._anchor].copy())
+        self._driven = False
 
     @property
     def done(self) -> bool:
@@ -262,11 +265,17 @@ class TeleopTask:
     def step(self) -> TeleopStep:
         """One control step with the built-in retargeting."""
         percept = self.perceive()
+        if percept.obs_time < 0.0:
+            # The link has delivered nothing yet: the avatar holds its rest pose (retargeting the empty pose,
+            # every keypoint at one point, drove it against its joint limits).
+            self.act(*self._rest, None)
+            return self._record(percept, 0.0)
         start = time.perf_counter()
         command = self.avatar.retarget(self.drive_pose(percept))
         plan_ms = (time.perf_counter() - start) * 1e3
         self.act(command.ctrl, command.pelvis_pos_world, command.pelvis_quat_world,
-                 command.qpos if self.step_index == 0 else None)
+                 None if self._driven else command.qpos)  # the first command snaps the avatar into place
+        self._driven = True
         return self._record(percept, plan_ms)
 
     def _record(self, percept: Percept, plan_ms: float) -> TeleopStep:
