@@ -65,3 +65,17 @@ def test_trunk_completion_is_exact_on_a_rigid_trunk():
     later = completion.complete(joints[20][predicted])
     hips = clip.skeleton.index("Hips")
     assert np.linalg.norm(later[hips] - joints[20][hips]) < 0.05  # walking bends the trunk a little
+
+
+def test_a_kinematic_avatar_takes_the_retargeted_pose_within_its_joint_limits():
+    from sim.scenario import build_task, parse_scenario
+
+    data = {"scenario": {"name": "k", "task": "teleop"}, "motion": {"name": "walk"}, "predictor": {"name": "constant-velocity"},
+            "perception": {"line_of_sight": False}, "teleop": {"duration_s": 3.0, "avatar_kinematic": True}}
+    task = build_task(parse_scenario(data, "k.toml")[0], 0)
+    while not task.done:
+        record = task.step()
+    command = task.avatar.retarget(task.drive_pose(record.percept))
+    metrics = task.metrics()
+    assert metrics["joint_limit_violation_steps"] == 0 and metrics["max_joint_limit_excess_rad"] == 0.0
+    assert metrics["tracking_error_mean_m"] > 0.0 and command.qpos.shape == task.data.qpos.shape

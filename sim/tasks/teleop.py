@@ -81,6 +81,9 @@ class TeleopConfig:
         avatar_mjcf: a humanoid robot's MJCF file as the avatar ("" for the built-in ``assets/avatar.xml``),
             checked when the config is made (:mod:`sim.humanoid`).
         avatar_keypoints: that robot's keypoint table (:data:`sim.humanoid.HUMANOID_KEYPOINTS`: "g1").
+        avatar_kinematic: the avatar takes each retargeted pose exactly (a kinematic reference, as motion
+            retargeting tools output) instead of being driven to it by its servos and the pelvis weld; the
+            IK's joint limits then hold for the avatar too.
     """
 
     latency_s: float = 0.2
@@ -94,6 +97,7 @@ class TeleopConfig:
     packet_loss_p: float = 0.0
     avatar_mjcf: str = ""
     avatar_keypoints: str = "g1"
+    avatar_kinematic: bool = False
 
     def __post_init__(self) -> None:
         if self.avatar_mjcf:
@@ -275,6 +279,9 @@ class TeleopTask:
         plan_ms = (time.perf_counter() - start) * 1e3
         self.act(command.ctrl, command.pelvis_pos_world, command.pelvis_quat_world,
                  None if self._driven else command.qpos)  # the first command snaps the avatar into place
+        if self.config.avatar_kinematic:
+            self.data.qpos[:], self.data.qvel[:] = command.qpos, 0.0
+            mujoco.mj_forward(self.model, self.data)
         self._driven = True
         return self._record(percept, plan_ms)
 
