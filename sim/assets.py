@@ -114,9 +114,8 @@ class RobotAdapter:
         for key, obj, count, names in kinds:
             for name in names:
                 if mujoco.mj_name2id(model, obj, name) < 0:
-                    valid = [mujoco.mj_id2name(model, obj, i) for i in range(count)]
                     raise ValueError(f"robot {self.robot!r}: {key} {name!r} is not in the model; "
-                                     f"{obj.name[6:].lower()}s: {', '.join(n for n in valid if n)}")
+                                     f"{_kind(obj)}s: {', '.join(_names(model, obj, count))}")
 
     def configure(self, model: mujoco.MjModel) -> None:
         """Apply the robot's simulation options to a compiled scene."""
@@ -135,8 +134,7 @@ class MjcfSource:
         ee_offset_m: that site's position in ``ee_body`` [m].
         mount_pos: the base's world position [m]; None: the scene's "robot_mount" frame on the table edge.
         mount_yaw_deg: the base's heading about +z [deg] with ``mount_pos`` (0 faces +x).
-        gripper_actuator: the gripper's actuator in the file (unprefixed).
-        gripper_gain_scale: factor on that actuator's gain and bias (its stiffness and damping; the position
+        gripper_gain_scale: factor on the gripper actuator's gain and bias (its stiffness and damping; the position
             it servos to stays), e.g. 20 for Menagerie's Panda, whose gripper squeezes a 5 cm object with about
             1 N per finger where the real hand gives 70 N (a known limit of that file: mujoco_menagerie#9).
     """
@@ -146,7 +144,6 @@ class MjcfSource:
     ee_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mount_pos: tuple[float, float, float] | None = None
     mount_yaw_deg: float = 0.0
-    gripper_actuator: str = ""
     gripper_gain_scale: float = 1.0
 
 
@@ -224,7 +221,7 @@ def load_scene_spec(robot: str | RobotAdapter | None = "arm7") -> mujoco.MjSpec:
         if robot.source is None:
             return load_scene_spec(robot.robot)
         spec = mujoco.MjSpec.from_string(scene_xml(None))
-        _attach_mjcf(spec, robot.source)
+        _attach_mjcf(spec, robot)
         spec.modelname = f"testbed_{robot.robot}"
         return spec
     spec = mujoco.MjSpec.from_string(scene_xml(robot))
@@ -336,7 +333,7 @@ def mjcf_robot(path: str | Path, *, gripper_actuator: str, gripper_open: float, 
         raise ValueError(f"mount_pos must be 3 numbers [m], got {list(mount_pos)}")
     source = MjcfSource(str(file), ee_body, tuple(float(v) for v in ee_offset_m),
                         None if mount_pos is None else tuple(float(v) for v in mount_pos), float(mount_yaw_deg),
-                        gripper_actuator, float(gripper_gain_scale))
+                        float(gripper_gain_scale))
 
     def prefixed(part: str) -> str:
         return MJCF_PREFIX + part
@@ -358,10 +355,18 @@ def _require(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int, key: str, na
     """Id of a named object of the robot file; the error names the key and lists the file's names of that kind."""
     idx = mujoco.mj_name2id(model, obj, name)
     if idx < 0:
-        names = [mujoco.mj_id2name(model, obj, i) for i in range(count)]
-        raise ValueError(f"{key} = {name!r}: {file.name} has no such {obj.name[6:].lower()}; it has: "
-                         f"{', '.join(n for n in names if n) or '(none named)'}")
+        raise ValueError(f"{key} = {name!r}: {file.name} has no such {_kind(obj)}; it has: "
+                         f"{', '.join(_names(model, obj, count)) or '(none named)'}")
     return idx
+
+
+def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
+    """The names of a model's objects of one kind (``count`` of them), unnamed ones left out."""
+    return [n for n in (mujoco.mj_id2name(model, obj, i) for i in range(count)) if n]
+
+
+def _kind(obj: mujoco.mjtObj) -> str:
+    return obj.name.removeprefix("mjOBJ_").lower()
 
 
 def _ancestors(model: mujoco.MjModel, body: int) -> list[int]:
@@ -373,8 +378,9 @@ def _ancestors(model: mujoco.MjModel, body: int) -> list[int]:
     return chain
 
 
-def _attach_mjcf(scene: mujoco.MjSpec, source: MjcfSource) -> None:
+def _attach_mjcf(scene: mujoco.MjSpec, adapter: RobotAdapter) -> None:
     """Attach the robot file's top body (normalised, grasp site added) at its mount, names prefixed."""
+    source = adapter.source
     robot = mujoco.MjSpec.from_file(source.path)
     normalise_robot_spec(robot)
     robot.nkey = 0  # <size nkey> only reserves keyframes; the scene's own setting stays (no attach conflict)
@@ -382,7 +388,7 @@ def _attach_mjcf(scene: mujoco.MjSpec, source: MjcfSource) -> None:
         robot.body(source.ee_body).add_site(name=_ADDED_EE_SITE, pos=list(source.ee_offset_m), size=[0.005, 0, 0],
                                            group=3, rgba=[1, 0, 0, 0.5])
     if source.gripper_gain_scale != 1.0:
-        actuator = robot.actuator(source.gripper_actuator)
+        actuator = robot.actuator(adapter.gripper_actuator.removeprefix(MJCF_PREFIX))
         actuator.gainprm = [v * source.gripper_gain_scale for v in actuator.gainprm]
         actuator.biasprm = [v * source.gripper_gain_scale for v in actuator.biasprm]
     if source.mount_pos is None:

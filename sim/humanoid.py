@@ -47,32 +47,48 @@ HUMANOID_KEYPOINTS: dict[str, dict[str, tuple[str, tuple[float, float, float]]]]
 
 
 def humanoid_file(path: str | Path, keypoints: str) -> Path:
-    """The humanoid's file, checked: it exists, loads and has every body its keypoint table names.
+    """The humanoid's file, checked once (a scenario does this when it loads): it exists, compiles and has
+    every body its keypoint table names.
 
     Raises:
         ValueError: a missing file, an unknown table, a body the file lacks (listing the file's bodies).
     """
+    file = _resolve(path)
+    _keypoint_spec(file, keypoints)
+    try:
+        mujoco.MjModel.from_xml_path(str(file))
+    except ValueError as err:
+        raise ValueError(f"avatar_mjcf {str(file)!r} does not load: {str(err).splitlines()[0]}") from err
+    return file
+
+
+def _resolve(path: str | Path) -> Path:
     file = Path(os.path.expandvars(str(path))).expanduser().resolve()
     if not file.is_file():
         raise ValueError(f"avatar_mjcf {str(path)!r}: no such file")
+    return file
+
+
+def _keypoint_spec(file: Path, keypoints: str) -> mujoco.MjSpec:
+    """The file parsed (not compiled), with every body of the keypoint table present."""
     if keypoints not in HUMANOID_KEYPOINTS:
         raise ValueError(f"avatar_keypoints must be one of {', '.join(HUMANOID_KEYPOINTS)}, got {keypoints!r}")
     try:
-        model = mujoco.MjModel.from_xml_path(str(file))
+        spec = mujoco.MjSpec.from_file(str(file))
     except ValueError as err:
         raise ValueError(f"avatar_mjcf {str(file)!r} does not load: {str(err).splitlines()[0]}") from err
-    bodies = [model.body(b).name for b in range(model.nbody)]
+    bodies = [b.name for b in spec.bodies]
     missing = sorted({body for body, _ in HUMANOID_KEYPOINTS[keypoints].values()} - set(bodies))
     if missing:
         raise ValueError(f"avatar_keypoints {keypoints!r} needs bodies {', '.join(missing)} that {file.name} lacks; "
                          f"it has: {', '.join(bodies)}")
-    return file
+    return spec
 
 
 def humanoid_scene_spec(path: str | Path, keypoints: str = "g1") -> mujoco.MjSpec:
     """The scene with the humanoid at the world origin as the teleop avatar (see the module docstring)."""
-    file = humanoid_file(path, keypoints)
-    robot = mujoco.MjSpec.from_file(str(file))
+    file = _resolve(path)
+    robot = _keypoint_spec(file, keypoints)  # parsed once per scene, compiled with it
     robot.nkey = 0
     for geom in robot.geoms:
         geom.group = _AVATAR_GEOM_GROUP

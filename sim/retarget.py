@@ -146,18 +146,11 @@ _QPOS_WIDTH = {int(mujoco.mjtJoint.mjJNT_FREE): 7, int(mujoco.mjtJoint.mjJNT_BAL
 _MIN_MASS_KG, _MIN_INERTIA = 1e-3, 1e-6  # floors that keep massless bodies of a copy compilable
 
 
-def _top_body(model: mujoco.MjModel, body: int) -> int:
-    """The ancestor of ``body`` that is a child of the world."""
-    while model.body_parentid[body] > 0:
-        body = int(model.body_parentid[body])
-    return body
-
-
 class _KinematicCopy:
     """One body subtree of a model, copied as a model of its own: bodies, joints and sites, no geoms.
 
-    IK runs on the copy, so the QP has only the subtree's degrees of freedom however much else the scene
-    holds (a replayed human adds about 100). The subtree must hang from the world or from bodies welded to
+    The avatar's IK runs on the copy, so the QP has only the subtree's degrees of freedom however much else
+    the scene holds (a replayed human adds about 100). The subtree must hang from the world or from bodies welded to
     it; its root keeps its world pose at ``qpos0``. Joints and sites keep their names.
     """
 
@@ -334,6 +327,7 @@ class ArmRetargeter:
         configuration: the mink configuration on ``ik_model``: the current IK solution.
         arm_joints: names of the IK-driven joints, root first.
         gripper_joints: names of the finger joints.
+        arm_dofs: the arm joints' degrees of freedom in the model (the only ones IK moves).
         reach: stretched length from the shoulder to the end effector [m].
 
     Example::
@@ -444,7 +438,7 @@ class ArmRetargeter:
         self._posture = mink.PostureTask(ik, cost=posture_costs)
         self._posture.set_target(np.array(data.qpos if posture_qpos is None else posture_qpos, dtype=np.float64))
         # IK moves the arm only: the human, the object and the fingers stay where the simulation has them.
-        self._arm_dofs = np.asarray(arm_dofs, dtype=int)
+        self.arm_dofs = np.asarray(arm_dofs, dtype=int)
         self._limits = [mink.ConfigurationLimit(ik)]
         if velocity_limits is not None:
             if control_dt is None or len(velocity_limits) != len(self.arm_joints):
@@ -543,7 +537,7 @@ class ArmRetargeter:
         self._orientation_active = target_quat_world is not None
         steps = _iterate(self.configuration, [self._ee_task, self._posture], self._limits,
                          self.iterations if iterations is None else iterations, self.damping, self._converged, 1e-7,
-                         self._arm_dofs)
+                         self.arm_dofs)
         joint_targets = self.configuration.q[self._arm_qadr]
         ctrl = self.with_gripper(_ctrl_for(self.model, self.data.ctrl, self._arm_act, joint_targets), gripper)
         return ArmCommand(joint_targets, gripper_targets, ctrl, target, clamped, self._position_error(), steps,

@@ -137,12 +137,8 @@ class RobotConfig:
         """The robot's adapter (the built-in's, or the file's, checked)."""
         if not self.mjcf:
             return ROBOT_ADAPTERS[self.name or DEFAULT_ROBOT]
-        return mjcf_robot(self.mjcf, gripper_actuator=self.gripper_actuator, gripper_open=self.gripper_open,
-                          gripper_closed=self.gripper_closed, ee_site=self.ee_site, ee_body=self.ee_body,
-                          ee_offset_m=self.ee_offset_m, base_body=self.base_body, finger_bodies=self.finger_bodies,
-                          velocity_limits=self.velocity_limits, mount_pos=self.mount_pos,
-                          mount_yaw_deg=self.mount_yaw_deg, elliptic_friction=self.elliptic_friction,
-                          gripper_gain_scale=self.gripper_gain_scale)
+        keys = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("name", "mjcf")}
+        return mjcf_robot(self.mjcf, **keys)  # every other key is one of mjcf_robot's
 
 
 @dataclass(frozen=True)

@@ -346,9 +346,9 @@ def test_arm_ik_step_equals_mink_with_the_other_dofs_frozen() -> None:
     ik = ArmRetargeter(model, data, velocity_limits=[1.0] * 7, control_dt=0.04)
     ik._ee_task.set_target(mink.SE3.from_translation(np.asarray(REACHABLE_WORLD[1])))
     tasks = [ik._ee_task, ik._posture]
-    frozen = [d for d in range(model.nv) if d not in set(ik._arm_dofs.tolist())]
+    frozen = [d for d in range(model.nv) if d not in set(ik.arm_dofs.tolist())]
     reference = mink.solve_ik(ik.configuration, tasks, IK_DT, IK_SOLVER, damping=ik.damping, limits=ik._limits,
                               constraints=[mink.DofFreezingTask(model, dof_indices=frozen)])
-    reduced = _solve_on_dofs(ik.configuration, tasks, ik._limits, ik.damping, ik._arm_dofs)
+    reduced = _solve_on_dofs(ik.configuration, tasks, ik._limits, ik.damping, ik.arm_dofs)
     np.testing.assert_allclose(reduced, reference, atol=1e-7)
-    assert np.abs(reduced[ik._arm_dofs]).max() > 1e-3 and not reduced[frozen].any()
+    assert np.abs(reduced[ik.arm_dofs]).max() > 1e-3 and not reduced[frozen].any()

@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from unimask.checkpoints import CHECKPOINT_FORMAT, CheckpointError, resolve_checkpoint, save_checkpoint
 from unimask.model import UniMaskM
 
 # Keys that must agree between members: they fix what the model reads and returns.
@@ -48,8 +49,6 @@ def ensemble_payload(paths: list[str | Path], command: str) -> dict:
     Raises:
         CheckpointError: fewer than two members, a member that is itself an ensemble, or a key that differs.
     """
-    from unimask.online import CHECKPOINT_FORMAT, CheckpointError, resolve_checkpoint
-
     if len(paths) < 2:
         raise CheckpointError(f"an ensemble needs at least two checkpoints, got {len(paths)}")
     states = []
@@ -79,8 +78,6 @@ def ensemble_payload(paths: list[str | Path], command: str) -> dict:
 
 def build_ensemble(paths: list[str | Path], out: str | Path, command: str) -> Path:
     """Write the ensemble of ``paths`` to ``out`` (atomically); returns ``out``."""
-    from unimask.train import save_checkpoint
-
     out = Path(out)
     save_checkpoint(out, ensemble_payload(paths, command))
     return out

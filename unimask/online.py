@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from unimask.baselines import Predictor
+from unimask.checkpoints import CHECKPOINT_FORMAT, SHIPPED_DIR, CheckpointError, resolve_checkpoint, shipped_checkpoints
 from unimask.config import ModelConfig
 from unimask.ensemble import Ensemble
 from unimask.model import UniMaskM
@@ -23,29 +24,6 @@ from unimask.skeleton import Skeleton
 
 __all__ = ["CheckpointError", "SHIPPED_DIR", "shipped_checkpoints", "resolve_checkpoint", "load_checkpoint",
            "ModelPredictor", "load_predictor", "Prediction", "StreamingPredictor"]
-
-SHIPPED_DIR = Path(__file__).resolve().parents[1] / "assets" / "checkpoints"
-CHECKPOINT_FORMAT = "unimask-checkpoint/1"
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be used as asked; the message names the file and what differs."""
-
-
-def shipped_checkpoints() -> list[str]:
-    return sorted(p.stem for p in SHIPPED_DIR.glob("*.pt"))
-
-
-def resolve_checkpoint(path_or_name: str | Path) -> Path:
-    """A file path, or the name of a shipped checkpoint (e.g. "h36m-forecast")."""
-    path = Path(path_or_name).expanduser()
-    if path.is_file():
-        return path
-    shipped = SHIPPED_DIR / f"{path_or_name}.pt"
-    if shipped.is_file():
-        return shipped
-    raise FileNotFoundError(f"{path}: no such checkpoint; shipped ones: {', '.join(shipped_checkpoints()) or 'none'}")
-
 
 def load_checkpoint(path_or_name: str | Path, *, skeleton: Skeleton | None = None, frame: str | None = None,
                     device: str = "cpu") -> tuple[UniMaskM | Ensemble, dict]:

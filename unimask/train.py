@@ -22,6 +22,7 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from unimask import __version__
+from unimask.checkpoints import CHECKPOINT_FORMAT, CheckpointError, resolve_checkpoint, save_checkpoint
 from unimask.config import PRESETS, ConfigError, ModelConfig, load_dataclass, load_toml
 from unimask.data import h36m
 from unimask.data.windows import WindowSource, h36m_test_starts
@@ -313,18 +314,10 @@ def code_version() -> str:
     return f"{__version__}+{commit}" if commit else __version__
 
 
-def save_checkpoint(path: Path, payload: dict) -> None:
-    """torch.save through a temporary file and a rename (atomic)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
-
-
 def checkpoint_payload(model: UniMaskM, cfg: TrainConfig, skeleton: Skeleton, meta: dict) -> dict:
     """Everything a user needs to load and trust a model; plain data, loadable with weights_only=True."""
     return {
-        "format": "unimask-checkpoint/1",
+        "format": CHECKPOINT_FORMAT,
         "model": model.state_dict(),
         "model_config": dataclasses.asdict(cfg.model),
         "train_config_toml": to_toml(cfg),
@@ -464,8 +457,6 @@ def _moving_average(model: UniMaskM, decay: float) -> torch.optim.swa_utils.Aver
 
 def _load_initial_weights(model: UniMaskM, init: str) -> None:
     """Start from a checkpoint's weights; its model config must equal this run's."""
-    from unimask.online import CheckpointError, resolve_checkpoint
-
     path = resolve_checkpoint(init)
     state = torch.load(path, map_location="cpu", weights_only=True)
     try:  # a checkpoint from before an option existed has that option's default

@@ -221,7 +221,6 @@ class HandoverTask:
                                  gripper_actuator=(robot.gripper_actuator, *robot.gripper_ctrl)
                                  if robot.gripper_actuator else None,
                                  avoid=[pair for pair in self._avoided_pairs() if pair[2] > 0.0])
-        self._arm_dofs = [self.model.jnt_dofadr[self.model.joint(n).id] for n in self.arm.arm_joints]
         self._object_body = self.model.body("handover_object").id
         self._object_geom = self.model.geom("handover_object").id
         # finger geom → its finger (body): a finger may have several collision geoms (Menagerie's pads)
@@ -320,7 +319,7 @@ class HandoverTask:
         self._goal_s = 0.0
         self._carry_offset = np.zeros(3)
         self.pre_approach_contact_steps, self.first_pre_approach_contact = 0, None
-        self._peak_joint_speed = np.zeros(len(self._arm_dofs))
+        self._peak_joint_speed = np.zeros(len(self.arm.arm_dofs))
         self.ik_collision_steps = 0
         self.perceiver.reset(self.seed)
         self.log = ForecastLog(self.skeleton.predicted, self.control_hz, self.perceiver.fps)
@@ -506,7 +505,7 @@ class HandoverTask:
     def _apply_rules(self, t: float) -> None:
         cfg = self.config
         self.safety.update()
-        self._peak_joint_speed = np.maximum(self._peak_joint_speed, np.abs(self.data.qvel[self._arm_dofs]))
+        self._peak_joint_speed = np.maximum(self._peak_joint_speed, np.abs(self.data.qvel[self.arm.arm_dofs]))
         if self.phase in ("wait", "reach") and self._object_touches_robot():
             self.pre_approach_contact_steps += 1
             self.first_pre_approach_contact = self.first_pre_approach_contact or round(t, 6)
@@ -554,7 +553,7 @@ class HandoverTask:
         """Peak arm joint speed [rad/s] (at the control steps) and, where the robot declares limits, the
         largest peak as a fraction of its joint's limit."""
         limits = np.asarray(self.robot.velocity_limits, dtype=float)
-        fraction = float((self._peak_joint_speed / limits).max()) if len(limits) == len(self._arm_dofs) else None
+        fraction = float((self._peak_joint_speed / limits).max()) if len(limits) == len(self.arm.arm_dofs) else None
         return {"peak_joint_speed_rad_s": _round(float(self._peak_joint_speed.max())),
                 "peak_joint_speed_fraction": _round(fraction)}
 
