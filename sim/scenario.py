@@ -32,6 +32,7 @@ from typing import Any, Literal
 import numpy as np
 
 from sim.assets import DEFAULT_ROBOT, ROBOT_ADAPTERS, RobotAdapter, mjcf_robot
+from sim.predictors import check_plugin_params, is_plugin
 from sim.tasks.common import BASELINES, PREDICTOR_NAMES, PerceptionConfig
 from sim.tasks.handover import HandoverConfig
 from sim.tasks.teleop import TeleopConfig
@@ -117,15 +118,18 @@ class PredictorConfig:
     params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if is_plugin(self.name):
+            return check_plugin_params(self.name, self.params)  # imports it: a missing class fails here
         if self.params:
             if self.name not in BASELINES:
-                raise ValueError(f"params: predictor {self.name!r} takes none; only the baselines do "
-                                 f"({', '.join(BASELINES)})")
+                raise ValueError(f"params: predictor {self.name!r} takes none; only the baselines and plug-ins "
+                                 f"do ({', '.join(BASELINES)})")
             make_baseline(self.name, **self.params)  # an unknown or out-of-range parameter fails here
         if self.name in PREDICTOR_NAMES or self.name in shipped_checkpoints() or Path(self.name).is_file():
             return
         raise ValueError(f"unknown predictor {self.name!r}; expected one of {', '.join(PREDICTOR_NAMES)}, a shipped "
-                         f"checkpoint ({', '.join(shipped_checkpoints())}) or a checkpoint file")
+                         f"checkpoint ({', '.join(shipped_checkpoints())}), a checkpoint file or a plug-in "
+                         "\"module:Class\" (sim.predictors)")
 
 
 @dataclass(frozen=True)

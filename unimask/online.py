@@ -161,7 +161,14 @@ class StreamingPredictor:
 
         return cls(make_baseline(name, **params), num_joints, t_obs, t_pred)
 
-    def reset(self) -> None:
+    def reset(self, skeleton: Skeleton | None = None, fps: float | None = None, t_pred: int | None = None) -> None:
+        """Forget every frame. With the testbed's arguments (the predictor protocol of :mod:`sim.predictors`)
+        it checks that they are what this predictor was built for."""
+        asked = {"joints": None if skeleton is None else skeleton.num_predicted, "fps": fps, "t_pred": t_pred}
+        own = {"joints": self.num_joints, "fps": self.fps, "t_pred": self.t_pred}
+        wrong = [f"{k} {asked[k]} (built for {own[k]})" for k in own if asked[k] is not None and asked[k] != own[k]]
+        if wrong:
+            raise ValueError(f"StreamingPredictor.reset: {', '.join(wrong)}")
         self._count, self._last_t = 0, -np.inf
         self._visible[:] = False
         self._ever_seen[:] = False
@@ -189,6 +196,12 @@ class StreamingPredictor:
             self._offset_known |= mask
         self._count += 1
         self._last_t = t
+
+    def step(self, positions: np.ndarray, mask: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """observe() then predict(): (now (J, 3), future (t_pred, J, 3)), the predictor protocol's call."""
+        self.observe(positions, mask, t)
+        now, future, _ = self.predict()
+        return now, future
 
     def predict(self) -> Prediction:
         """Reconstruction of the latest frame and the forecast of the next ``t_pred`` frames."""

@@ -37,6 +37,7 @@ from sim.occlusion import (
     limb_groups,
     mirror_pairs,
 )
+from sim.predictors import OnlinePredictor, is_plugin, make_plugin
 from unimask.baselines import BASELINES as _ALL_BASELINES
 from unimask.config import ConfigError
 from unimask.online import StreamingPredictor, shipped_checkpoints
@@ -246,8 +247,11 @@ def build_perception(config: PerceptionConfig, model, data, layout: HumanLayout,
 
 
 def make_predictor(name: str, skeleton: Skeleton, t_obs: int = 10, t_pred: int = 25,
-                   params: dict | None = None) -> StreamingPredictor:
-    """A streaming predictor by name: a baseline (with its ``params``), a shipped checkpoint or a checkpoint file."""
+                   params: dict | None = None) -> OnlinePredictor:
+    """A predictor by name (:mod:`sim.predictors`): a baseline (with its ``params``), a shipped checkpoint, a
+    checkpoint file, or a plug-in ("module:Class" or an installed entry point, built with ``params``)."""
+    if is_plugin(name):
+        return make_plugin(name, params, t_pred=t_pred)
     if name in BASELINES:
         return StreamingPredictor.baseline(name, skeleton.num_predicted, t_obs, t_pred, **(params or {}))
     if name in ORACLES:
@@ -345,25 +349,24 @@ class Perceiver:
             The sensor sees the human's body; what it reports is mapped onto ``skeleton``.
     """
 
-    def __init__(self, pipeline: OcclusionPipeline, predictor: StreamingPredictor | None, skeleton: Skeleton,
+    def __init__(self, pipeline: OcclusionPipeline, predictor: OnlinePredictor | None, skeleton: Skeleton,
                  delay_s: float = 0.0, oracle: OracleTrack | None = None,
                  joint_map: np.ndarray | None = None) -> None:
         if (predictor is None) == (oracle is None):
             raise ValueError("Perceiver needs exactly one of predictor and oracle")
         self.pipeline, self.predictor, self.skeleton, self.oracle = pipeline, predictor, skeleton, oracle
         self.delay_s = delay_s
+        # A checkpoint fixes its own forecast rate and length; a plug-in is told the testbed's.
+        source = oracle if oracle is not None else predictor
+        self.fps, self.t_pred = float(source.fps), int(source.t_pred)
         self.predicted = np.asarray(skeleton.predicted)
         self.joint_map = joint_map
         self.cameras = next((s for s in pipeline.stages if isinstance(s, Cameras)), None)
 
-    @property
-    def fps(self) -> float:
-        return self.oracle.fps if self.oracle is not None else self.predictor.fps
-
     def reset(self, seed: int | np.random.Generator) -> None:
         self.pipeline.reset(seed)
         if self.predictor is not None:
-            self.predictor.reset()
+            self.predictor.reset(self.skeleton, self.fps, self.t_pred)
 
     def __call__(self, t: float, truth: np.ndarray) -> Percept:
         """One step from the human's true joints (its own tree's, world frame)."""
@@ -381,8 +384,7 @@ class Perceiver:
             return Percept(t, t - self.delay_s, truth, obs.positions, obs.visible, now, future,
                            (mid - start) * 1e3, (time.perf_counter() - mid) * 1e3, seen_by)
         p = self.predicted
-        self.predictor.observe(obs.positions[p] @ R_WORLD_FROM_SKEL, obs.visible[p], t)
-        now_skel, future_skel, _ = self.predictor.predict()
+        now_skel, future_skel = self.predictor.step(obs.positions[p] @ R_WORLD_FROM_SKEL, obs.visible[p], t)
         end = time.perf_counter()
         # What the sensor saw stays as seen; the predictor fills in only what it did not see.
         seen = obs.visible[p]

@@ -1,0 +1,136 @@
+"""The one protocol every predictor in the loop follows, and how a scenario's ``predictor.name`` becomes one.
+
+A predictor is any object with two methods (:class:`OnlinePredictor`)::
+
+    reset(skeleton, fps, t_pred)          # once per episode, before the first step
+    step(positions, visible, t) -> (now, future)   # once per control step
+
+- ``skeleton``: the :class:`unimask.skeleton.Skeleton` it predicts; the joints it sees and returns are
+  ``skeleton.predicted`` (P of them, in that order; names ``skeleton.joint_names[j]``).
+- ``positions``: (P, 3) the latest reading of those joints [m], in the skeleton frame (y up, as the
+  datasets are); NaN where the joint is hidden. ``visible``: (P,) bool, False where hidden.
+- ``t``: the control time [s]; it increases by one control period per call.
+- ``now``: (P, 3) the pose at the latest reading, every joint (the testbed keeps what was seen as seen and
+  uses ``now`` only where it was not). ``future``: (t_pred, P, 3), frame k at ``k / fps`` seconds after it.
+
+The built-ins follow it too: :class:`unimask.online.StreamingPredictor` (the baselines and every
+checkpoint). A scenario names a predictor by
+
+- a baseline name (``zero-velocity``, ``kalman``, ...), a shipped checkpoint name or a checkpoint file;
+- ``"package.module:ClassName"``: a class importable from ``sys.path`` (``PYTHONPATH``), constructed with
+  ``[predictor] params`` as keyword arguments;
+- the name of an entry point in the group ``unimask_sim.predictors`` of an installed package
+  (``[project.entry-points."unimask_sim.predictors"] my-model = "my_pkg.model:Predictor"``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import re
+from importlib.metadata import entry_points
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from unimask.skeleton import Skeleton
+
+__all__ = ["ENTRY_POINT_GROUP", "OnlinePredictor", "PredictorError", "CheckedPredictor", "installed_predictors",
+           "check_plugin_params", "is_plugin", "load_plugin_class", "make_plugin"]
+
+ENTRY_POINT_GROUP = "unimask_sim.predictors"
+PROTOCOL = "reset(skeleton, fps, t_pred) and step(positions, visible, t) -> (now, future)"
+_CLASS_PATH = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_][\w.]*$")
+
+
+@runtime_checkable
+class OnlinePredictor(Protocol):
+    def reset(self, skeleton: Skeleton, fps: float, t_pred: int) -> None: ...
+
+    def step(self, positions: np.ndarray, visible: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+class PredictorError(ValueError):
+    """A plug-in predictor that cannot be used; the message names it and what is wrong."""
+
+
+def installed_predictors() -> dict[str, str]:
+    """Entry-point name -> "module:attr" for every predictor an installed package registers."""
+    return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def is_plugin(name: str) -> bool:
+    """Whether ``name`` names a plug-in (an entry point or "module:Class") rather than a built-in."""
+    return bool(_CLASS_PATH.match(name)) or name in installed_predictors()
+
+
+def load_plugin_class(name: str) -> type:
+    """The class that ``name`` ("module:Class" or an entry point's name) refers to, checked against the
+    protocol; PredictorError names what is missing."""
+    target = installed_predictors().get(name, name)
+    module_name, _, attr = target.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:  # the user's module: any error in it is theirs to see, in one line
+        raise PredictorError(f"predictor {name!r}: cannot import module {module_name!r} "
+                             f"({type(exc).__name__}: {exc}); is it on PYTHONPATH?") from None
+    obj: Any = module
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise PredictorError(f"predictor {name!r}: module {module_name!r} has no {attr!r}")
+        obj = getattr(obj, part)
+    if not inspect.isclass(obj):
+        raise PredictorError(f"predictor {name!r}: {target} is a {type(obj).__name__}, expected a class")
+    missing = [m for m in ("reset", "step") if not callable(getattr(obj, m, None))]
+    if missing:
+        raise PredictorError(f"predictor {name!r}: class {obj.__qualname__} has no {' or '.join(missing)} method; "
+                             f"the protocol is {PROTOCOL}")
+    return obj
+
+
+def check_plugin_params(name: str, params: dict[str, Any]) -> None:
+    """Raise PredictorError when ``params`` do not fit the plug-in class's constructor (nothing is built)."""
+    cls = load_plugin_class(name)
+    try:
+        inspect.signature(cls).bind(**params)
+    except TypeError as exc:
+        raise PredictorError(f"predictor {name!r}: params {sorted(params)} do not fit "
+                             f"{cls.__qualname__}{inspect.signature(cls)} ({exc})") from None
+
+
+def make_plugin(name: str, params: dict[str, Any] | None = None, fps: float = 25.0,
+                t_pred: int = 25) -> CheckedPredictor:
+    """Build the plug-in ``name`` with ``params`` as keyword arguments, wrapped so that its outputs are checked;
+    it will forecast ``t_pred`` frames at ``fps``."""
+    params = params or {}
+    check_plugin_params(name, params)
+    return CheckedPredictor(load_plugin_class(name)(**params), name, fps, t_pred)
+
+
+class CheckedPredictor:
+    """A plug-in predictor whose every output is checked for shape and finiteness, so that a wrong return
+    value is an error naming the predictor and not a crash somewhere downstream."""
+
+    def __init__(self, predictor: OnlinePredictor, name: str, fps: float = 25.0, t_pred: int = 25) -> None:
+        self.predictor, self.name, self.fps, self.t_pred = predictor, name, fps, t_pred
+        self._joints = 0
+
+    def reset(self, skeleton: Skeleton, fps: float, t_pred: int) -> None:
+        self._joints = skeleton.num_predicted
+        self.predictor.reset(skeleton, fps, t_pred)
+
+    def step(self, positions: np.ndarray, visible: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        result = self.predictor.step(positions, visible, t)
+        if not (isinstance(result, tuple) and len(result) == 2):
+            raise PredictorError(f"predictor {self.name!r}: step() returned {type(result).__name__}, expected a "
+                                 "tuple (now, future)")
+        joints, t_pred = self._joints, self.t_pred
+        now, future = (np.asarray(a, dtype=np.float64) for a in result)
+        for label, array, shape in (("now", now, (joints, 3)), ("future", future, (t_pred, joints, 3))):
+            if array.shape != shape:
+                raise PredictorError(f"predictor {self.name!r}: step() returned {label} of shape {array.shape}, "
+                                     f"expected {shape}")
+            if not np.isfinite(array).all():
+                raise PredictorError(f"predictor {self.name!r}: step() returned non-finite values in {label} at "
+                                     f"t = {t:.3f} s")
+        return now, future
