@@ -81,30 +81,44 @@ def parse_sets(items: list[str]) -> dict:
 
 
 def _cmd_run(args) -> None:
-    from sim.runner import run_scenario, summary_table
+    from sim.report import write_text
+    from sim.runner import cell_name, run_scenario, summary_table
     from sim.scenario import load_scenario
 
-    scenario, _ = load_scenario(args.scenario, parse_sets(args.set))
+    sets = parse_sets(args.set)
+    scenario, _ = load_scenario(args.scenario, sets)
     seed = scenario.scenario.seed if args.seed is None else args.seed
-    out = args.out or Path("runs") / scenario.name / f"seed_{seed}"
+    # A run with overrides gets its own default folder (named after them), never a default run's.
+    out = args.out or Path("runs") / scenario.name / (cell_name(sets, seed) if sets else f"seed_{seed}")
+    write_text(out / "command.txt", args.command_line + "\n")
     metrics = run_scenario(scenario, seed, out, video=args.video, data_root=args.data_root)
     print(summary_table(metrics))
-    print(f"wrote {out}/metrics.json, steps.csv, timing.json, plots" + (", video.mp4" if args.video else ""))
+    print(f"wrote {out}/metrics.json, steps.csv, timing.json, scenario.toml, command.txt, plots"
+          + (", video.mp4" if args.video else ""))
 
 
 def _cmd_sweep(args) -> None:
+    from sim.report import write_text
     from sim.runner import run_sweep, summary_markdown
-    from sim.scenario import load_scenario, parse_scenario
+    from sim.scenario import load_scenario, scenario_toml
+    from unimask.cli import UsageError
 
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.seeds is not None and not 1 <= args.seeds <= 10000:
         raise ValueError(f"--seeds must be in 1 .. 10000, got {args.seeds}")
-    scenario, data = load_scenario(args.scenario, parse_sets(args.set))
+    sets = parse_sets(args.set)
     if args.seeds is not None:
-        data.setdefault("sweep", {})["seeds"] = args.seeds
-        scenario, _ = parse_scenario(data, str(args.scenario))
+        sets["sweep.seeds"] = args.seeds
+    scenario, data = load_scenario(args.scenario, sets)
+    shadowed = sorted(set(sets) & set(scenario.sweep.grid))
+    if shadowed:
+        raise UsageError(f"--set {', '.join(shadowed)}: the sweep's grid sets {'it' if len(shadowed) == 1 else 'them'} "
+                         "in every cell; change the grid instead (--set 'sweep.grid={...}')")
     out = args.out or Path("runs") / f"{scenario.name}-sweep"
+    write_text(out / "command.txt", args.command_line + "\n")
+    write_text(out / "scenario.toml", scenario_toml(scenario, comment="the sweep's scenario, --set applied; "
+                                                    "each cell's own is in cells/*/seed_*/scenario.toml"))
     ran: list[str] = []
     start = time.perf_counter()
     summary = run_sweep(data, str(args.scenario), out, workers=args.workers, backend=args.backend,

@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from sim.report import VideoWriter, plot_run, plot_sweep, versions, write_csv, write_json
-from sim.scenario import SECTIONS, Scenario, build_task, parse_scenario, sweep_cells
+from sim.report import VideoWriter, plot_run, plot_sweep, versions, write_csv, write_json, write_text
+from sim.scenario import SECTIONS, Scenario, build_task, parse_scenario, scenario_toml, sweep_cells
 from sim.stats import censored_times, mean_ci, paired_diff, wilson_ci
 from sim.tasks.handover import OUTCOMES
 
@@ -45,6 +45,8 @@ def run_scenario(scenario: Scenario, seed: int, out_dir: str | Path, *, video: b
 
     out_dir = Path(out_dir)
     task = build_task(scenario, seed, data_root)
+    write_text(out_dir / "scenario.toml", scenario_toml(scenario, seed, "this episode's scenario, every default "
+                                                        "explicit: unimask-sim run scenario.toml repeats it"))
     is_handover = scenario.scenario.task == "handover"
     total = int(round(scenario.handover.timeout_s * task.control_hz)) if is_handover else task.steps_total
     cameras = task.perceiver.cameras.cameras if task.perceiver.cameras is not None else ()

@@ -211,9 +211,9 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
     data = copy.deepcopy(data)
     for key, value in (overrides or {}).items():
         section, _, name = key.partition(".")
-        if section not in SECTIONS or not name or "." in name:
+        if section not in (*SECTIONS, "sweep") or not name or "." in name:
             raise ConfigError(f"{source}: override {key!r} must be '<section>.<key>' with section one of "
-                              f"{', '.join(SECTIONS)}")
+                              f"{', '.join(SECTIONS)}, sweep")
         table = data.setdefault(section, {})
         if not isinstance(table, dict):
             raise ConfigError(f"{source}: [{section}] must be a table")
@@ -231,6 +231,26 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
             raise ConfigError(f"{source}: [sweep.grid] key {key!r} is not a scenario key; use '<section>.<key>' "
                               f"with section one of {', '.join(SECTIONS)}")
     return scenario, data
+
+
+def scenario_toml(scenario: Scenario, seed: int | None = None, comment: str = "") -> str:
+    """``scenario`` as TOML with every default made explicit (and ``seed`` as its seed), so that the file
+    loads back to the same scenario and ``unimask-sim run FILE`` repeats the episode."""
+    import tomli_w
+
+    if seed is not None:
+        scenario = dataclasses.replace(scenario, scenario=dataclasses.replace(scenario.scenario, seed=seed))
+    header = "".join(f"# {line}\n" for line in comment.splitlines())
+    return header + tomli_w.dumps(_toml_ready(dataclasses.asdict(scenario)))
+
+
+def _toml_ready(value):
+    """TOML has no null: keys whose value is None are left out (their default is None)."""
+    if isinstance(value, dict):
+        return {k: _toml_ready(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        return [_toml_ready(v) for v in value]
+    return value
 
 
 def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> tuple[Scenario, dict]:

@@ -156,6 +156,7 @@ def run_cli(prog: str, commands: dict, parser: argparse.ArgumentParser, argv: li
     from unimask.data.expmap import DataError
 
     args = parser.parse_args(argv)
+    args.command_line = shlex.join([prog, *(sys.argv[1:] if argv is None else argv)])  # recorded with results
     warnings.formatwarning = lambda message, category, *a, **k: f"warning: {message}\n"
     try:
         commands[args.command](args)

@@ -1,0 +1,57 @@
+"""What a run and a sweep record about themselves: the resolved scenario, the command, their own folder."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import tomllib
+
+from sim.scenario import load_scenario, parse_scenario, scenario_toml
+
+ROOT = Path(__file__).resolve().parents[1]
+HANDOVER = str(ROOT / "scenarios" / "handover.toml")
+
+
+def _sim(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "sim.cli", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def test_every_shipped_scenario_round_trips_through_its_resolved_toml():
+    for path in sorted((ROOT / "scenarios").glob("*.toml")):
+        scenario, _ = load_scenario(path)
+        again, _ = parse_scenario(tomllib.loads(scenario_toml(scenario, seed=7)), "resolved")
+        assert again.scenario.seed == 7
+        assert again == load_scenario(path, {"scenario.seed": 7})[0], path.name
+
+
+def test_a_run_with_overrides_gets_its_own_folder_and_its_scenario_repeats_it(tmp_path):
+    proc = _sim("run", HANDOVER, "--seed", "3", "--set", "handover.timeout_s=2", "--set", "perception.burst_p=0.5",
+                cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    run_dir = tmp_path / "runs" / "handover" / "timeout_s=2__burst_p=0.5" / "seed_0003"
+    assert (run_dir / "metrics.json").is_file() and not (tmp_path / "runs" / "handover" / "seed_3").exists()
+    command = (run_dir / "command.txt").read_text()
+    assert command.startswith("unimask-sim run") and "perception.burst_p=0.5" in command
+    resolved = tomllib.loads((run_dir / "scenario.toml").read_text())
+    assert resolved["perception"]["burst_p"] == 0.5 and resolved["scenario"]["seed"] == 3
+    again = _sim("run", str(run_dir / "scenario.toml"), "--out", str(tmp_path / "again"), cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    first, second = (json.loads((d / "metrics.json").read_text()) for d in (run_dir, tmp_path / "again"))
+    for m in (first, second):
+        m.pop("versions"), m.pop("scenario")  # the repeat reads another file, so its scenario path differs
+    assert first == second
+
+
+def test_sweep_keys_can_be_set_and_a_shadowed_override_is_refused(tmp_path):
+    grid = 'sweep.grid={"predictor.name" = ["zero-velocity", "constant-velocity"]}'
+    proc = _sim("sweep", HANDOVER, "--set", "sweep.seeds=1", "--set", grid, "--set", "handover.timeout_s=1",
+                "--out", str(tmp_path / "sw"), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.parent.parent.name for p in (tmp_path / "sw" / "cells").glob("*/seed_*/metrics.json")) == \
+        ["name=constant-velocity", "name=zero-velocity"]
+    assert "sweep.seeds=1" in (tmp_path / "sw" / "command.txt").read_text()
+    assert tomllib.loads((tmp_path / "sw" / "scenario.toml").read_text())["sweep"]["seeds"] == 1
+    shadowed = _sim("sweep", HANDOVER, "--set", "predictor.name=kalman", "--out", str(tmp_path / "sw2"), cwd=tmp_path)
+    assert shadowed.returncode == 2 and "--set predictor.name: the sweep's grid sets it" in shadowed.stderr
+    assert not (tmp_path / "sw2").exists()
