@@ -10,3 +10,37 @@ Modules (import the one you need; importing this package loads nothing heavy):
 World frame: MuJoCo's z-up. Skeleton (y-up) clips are mapped with :data:`sim.human.R_WORLD_FROM_SKEL`
 (skeleton forward +z → world +x, left +x → world +y, up +y → world +z) plus a placement (position, yaw).
 """
+
+import os as _os
+import sys as _sys
+from ctypes.util import find_library as _find_library
+
+__all__ = ["register_envs"]
+
+
+def _choose_headless_gl() -> None:
+    """Without a display, MuJoCo needs an offscreen OpenGL platform, chosen before it is first imported:
+    EGL, else OSMesa (a user's MUJOCO_GL always wins)."""
+    if "MUJOCO_GL" in _os.environ or not _sys.platform.startswith("linux"):
+        return
+    if _os.environ.get("DISPLAY") or _os.environ.get("WAYLAND_DISPLAY"):
+        return
+    for platform, library in (("egl", "EGL"), ("osmesa", "OSMesa")):
+        if _find_library(library):
+            _os.environ["MUJOCO_GL"] = platform
+            return
+
+
+def register_envs() -> None:
+    """Register ``unimask_sim/Handover-v0`` and ``unimask_sim/Teleop-v0`` with Gymnasium (idempotent; runs
+    on ``import sim``, so ``gymnasium.make("sim:unimask_sim/Handover-v0")`` works in a fresh interpreter)."""
+    import gymnasium as gym
+
+    for env_id, entry, steps in (("unimask_sim/Handover-v0", "sim.envs:HandoverEnv", 325),
+                                 ("unimask_sim/Teleop-v0", "sim.envs:TeleopEnv", 250)):
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry, max_episode_steps=steps)
+
+
+_choose_headless_gl()
+register_envs()

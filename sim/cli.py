@@ -209,8 +209,6 @@ COMMANDS = {"run": _cmd_run, "sweep": _cmd_sweep, "compare": _cmd_compare, "benc
 
 
 def main(argv: list[str] | None = None) -> int:
-    # Headless rendering (--video): MuJoCo picks its OpenGL platform when it is first imported.
-    os.environ.setdefault("MUJOCO_GL", "egl")
     return run_cli("unimask-sim", COMMANDS, build_parser(), argv)
 
 

@@ -1,28 +1,35 @@
 """Gymnasium environments on the testbed's tasks: ``unimask_sim/Handover-v0`` and ``unimask_sim/Teleop-v0``.
 
-Both observe what a real system would: the occluded keypoints and their mask over a short history (world
-frame, metres, zeros where hidden), optionally the predictor's reconstruction and forecast, and the
-robot's state. Randomness (motion draw, occlusion) comes only from ``self.np_random``, seeded by
-``reset(seed=...)``; the same seed gives the same trajectory. Reward terms are reported in ``info``;
-episode length limits are left to ``TimeLimit`` (``max_episode_steps`` at registration), while the task's
-own end (a handover's success or failure) terminates.
+Importing :mod:`sim` registers them (Gymnasium 1.x loads no plugin entry points), so in a fresh
+interpreter or a spawned vector-env worker ``gymnasium.make("sim:unimask_sim/Handover-v0")`` works, and
+``import sim; gymnasium.register_envs(sim)`` says so to linters.
 
-- Handover-v0 — action: the arm's 7 joint targets [rad] and the gripper opening in [0, 1]; reward: minus
-  the gripper's distance to the object, +10 on success, −10 on a failure.
-- Teleop-v0 — action: the avatar's joint targets [rad] (the pelvis follows the retargeted pose);
-  reward: minus the mean keypoint tracking error [m].
+Both observe what a real system would, as float32 boxes with finite bounds: the occluded keypoints over a
+short history (world frame, metres, zeros where hidden) and their mask, optionally the predictor's
+reconstruction and forecast (``predictor``, default the shipped ``h36m-world``), the robot's state and the
+time. ``flatten=True`` gives one flat Box (for an ``MlpPolicy``). Randomness comes only from
+``self.np_random``, seeded by ``reset(seed=...)``: the same seed gives the same trajectory.
 
-Example::
-
-    import gymnasium as gym
-    import sim.envs  # registers the environments
-    env = gym.make("unimask_sim/Handover-v0", burst_p=0.3)
-    obs, info = env.reset(seed=0)
+Handover-v0
+    Action (8,) in [-1, 1]: the arm's joint velocities as fractions of the robot's velocity limits (the
+    joint targets integrate them, clipped to the joint ranges, and are slowed together so that the gripper
+    moves at most ``max_speed_mps`` = 0.5 m/s), and the gripper (-1 closed, +1 open).
+    Reward: a potential-based shaping term, the change of -min(distance gripper–object, 2 m) (it sums to
+    the distance gained over the episode, so ending early cannot pay); -0.01 per step; +10 on success,
+    -10 on a contact with the human or a drop. Any success therefore outscores any timeout, and any timeout
+    any failure. ``terminated`` on success, contact or drop; ``truncated`` at the 13 s time limit.
+    ``info``: ``outcome``, ``distance_m`` and the terms as ``reward_distance``, ``reward_time``,
+    ``reward_outcome``. ``expert_action()`` is the testbed's own policy's action (for imitation).
+Teleop-v0
+    Action: the avatar's joint targets, [-1, 1] across each joint's range (the pelvis follows the
+    retargeted pose). Reward: minus the mean keypoint tracking error [m] (``reward_tracking``); the episode
+    is truncated at the clip's end (10 s) and never terminated.
 """
 
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 from gymnasium import spaces
 
@@ -32,59 +39,81 @@ from sim.tasks.teleop import TeleopConfig, TeleopTask
 from unimask.data.synthetic import make_clip, reach_handover
 from unimask.skeleton import h36m_skeleton
 
-__all__ = ["HandoverEnv", "TeleopEnv", "register_envs"]
+__all__ = ["HandoverEnv", "TeleopEnv"]
+
+WORKSPACE_M = 4.0  # positions are clipped to ±this [m] (the scene is a few metres across)
+SHAPING_CAP_M = 2.0  # the shaping potential's range [m]
+STEP_COST = 0.01
+OUTCOME_REWARD = {"success": 10.0, "contact": -10.0, "drop": -10.0, "timeout": 0.0}
+
+
+def _box(shape, low=-WORKSPACE_M, high=WORKSPACE_M) -> spaces.Box:
+    return spaces.Box(np.float32(low), np.float32(high), shape, np.float32)
 
 
 class _TestbedEnv(gym.Env):
-    """What both environments share: the keypoint history, the mask and the optional prediction."""
+    """What both environments share: the keypoint history, the mask, the prediction, time, rendering."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
 
-    def __init__(self, *, history: int, include_prediction: bool, robot_dim: int, render_mode: str | None) -> None:
+    def __init__(self, *, history: int, include_prediction: bool, robot_space: spaces.Box, flatten: bool,
+                 render_mode: str | None, steps_total: int) -> None:
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.skeleton = h36m_skeleton(22)
-        self.history, self.include_prediction = history, include_prediction
-        self.render_mode = render_mode
+        self.history, self.include_prediction, self.flatten = history, include_prediction, flatten
+        self.render_mode, self.steps_total = render_mode, steps_total
         joints, predicted = self.skeleton.num_joints, self.skeleton.num_predicted
-        obs = {
-            "keypoints": spaces.Box(-np.inf, np.inf, (history, joints, 3), np.float64),
-            "mask": spaces.MultiBinary((history, joints)),
-            "robot": spaces.Box(-np.inf, np.inf, (robot_dim,), np.float64),
-        }
+        obs = {"keypoints": _box((history, joints * 3)), "mask": _box((history, joints), 0.0, 1.0),
+               "robot": robot_space, "time": _box((1,), 0.0, 1.0)}
         if include_prediction:
-            obs["reconstruction"] = spaces.Box(-np.inf, np.inf, (predicted, 3), np.float64)
-            obs["forecast"] = spaces.Box(-np.inf, np.inf, (25, predicted, 3), np.float64)
-        self.observation_space = spaces.Dict(obs)
+            obs["reconstruction"] = _box((predicted * 3,))
+            obs["forecast"] = _box((25, predicted * 3))
+        self.dict_space = spaces.Dict(obs)
+        self.observation_space = spaces.flatten_space(self.dict_space) if flatten else self.dict_space
         self._renderer = None
 
     def _reset_history(self) -> None:
-        self._keypoints = np.zeros((self.history, self.skeleton.num_joints, 3))
-        self._mask = np.zeros((self.history, self.skeleton.num_joints), np.int8)
+        self._keypoints = np.zeros((self.history, self.skeleton.num_joints * 3), np.float32)
+        self._mask = np.zeros((self.history, self.skeleton.num_joints), np.float32)
 
     def _push(self, percept) -> None:
         self._keypoints = np.roll(self._keypoints, -1, axis=0)
         self._mask = np.roll(self._mask, -1, axis=0)
-        self._keypoints[-1] = np.nan_to_num(percept.observed, nan=0.0)
-        self._mask[-1] = percept.visible.astype(np.int8)
+        self._keypoints[-1] = np.nan_to_num(percept.observed, nan=0.0).ravel()
+        self._mask[-1] = percept.visible
         self._percept = percept
 
-    def _get_obs(self) -> dict:
-        obs = {"keypoints": self._keypoints.copy(), "mask": self._mask.copy(), "robot": self._robot_state()}
+    def _get_obs(self):
+        obs = {"keypoints": self._keypoints.copy(), "mask": self._mask.copy(), "robot": self._robot_state(),
+               "time": np.array([min(self.task.step_index / self.steps_total, 1.0)])}
         if self.include_prediction:
-            obs["reconstruction"] = self._percept.now.copy()
-            obs["forecast"] = self._percept.future[:25].copy()
-        return obs
+            obs["reconstruction"] = self._percept.now.ravel()
+            obs["forecast"] = self._percept.future[:25].reshape(25, -1)
+        obs = {k: np.clip(np.asarray(v, np.float32), self.dict_space[k].low, self.dict_space[k].high)
+               for k, v in obs.items()}
+        return spaces.flatten(self.dict_space, obs) if self.flatten else obs
 
     def _seed_int(self) -> int:
         return int(self.np_random.integers(2**31 - 1))
 
+    def _check_action(self, action) -> np.ndarray:
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != self.action_space.shape or not np.isfinite(action).all():
+            raise ValueError(f"action must be {self.action_space.shape} finite numbers in [-1, 1], got {action!r}")
+        return np.clip(action, -1.0, 1.0)
+
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        import mujoco
-
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.task.model, 240, 320)
-        self._renderer.update_scene(self.task.data, camera="overview")
+            try:
+                self._renderer = mujoco.Renderer(self.task.model, 240, 320)
+            except Exception as exc:  # no OpenGL context: say what to do, once, instead of crashing later
+                self.render_mode = None
+                raise RuntimeError(f"rendering needs an OpenGL context and none could be made ({exc}); set "
+                                   "MUJOCO_GL=egl or MUJOCO_GL=osmesa before mujoco is first imported") from None
+        self._renderer.update_scene(self.task.data, camera=self._camera)
         return self._renderer.render()
 
     def close(self) -> None:
@@ -97,39 +126,51 @@ class HandoverEnv(_TestbedEnv):
     """Handover with the arm under the agent's control (see the module docstring).
 
     Args:
-        predictor: predictor name (as in scenarios).
+        predictor: predictor name (as in scenarios); its output is in the observation.
         burst_p: bursty limb occlusion level [-].
         line_of_sight: hide joints the perception camera cannot see.
         noise_m: keypoint noise σ [m].
         history: observed frames in the observation.
         include_prediction: add the predictor's reconstruction and forecast to the observation.
         randomize: draw the reach's onset, speed and target from the episode's seed.
+        flatten: one flat Box observation instead of a Dict.
         render_mode: None or "rgb_array".
     """
 
-    def __init__(self, *, predictor: str = "zero-velocity", burst_p: float = 0.3, line_of_sight: bool = True,
+    _camera = "overview"
+
+    def __init__(self, *, predictor: str = "h36m-world", burst_p: float = 0.3, line_of_sight: bool = True,
                  noise_m: float = 0.005, history: int = 10, include_prediction: bool = True,
-                 randomize: bool = True, render_mode: str | None = None) -> None:
-        super().__init__(history=history, include_prediction=include_prediction, robot_dim=9 + 3,
-                         render_mode=render_mode)
+                 randomize: bool = True, flatten: bool = False, render_mode: str | None = None) -> None:
+        self.config = HandoverConfig()
         self.perception = PerceptionConfig(line_of_sight=line_of_sight, burst_p=burst_p, noise_m=noise_m)
         self.predictor_name, self.randomize = predictor, randomize
-        self.task: HandoverTask | None = None
         self._build(reach_handover(duration=13.5, seed=0), 0)
-        lo, hi = self._arm_range.T
-        self.action_space = spaces.Box(np.append(lo, 0.0).astype(np.float32), np.append(hi, 1.0).astype(np.float32))
+        steps = int(round(self.config.timeout_s * self.task.control_hz))
+        robot = spaces.Box(np.float32(-WORKSPACE_M), np.float32(WORKSPACE_M), (7 + 7 + 1 + 3,), np.float32)
+        super().__init__(history=history, include_prediction=include_prediction, robot_space=robot,
+                         flatten=flatten, render_mode=render_mode, steps_total=steps)
+        self.action_space = spaces.Box(-1.0, 1.0, (8,), np.float32)
 
     def _build(self, clip, seed: int) -> None:
-        self.task = HandoverTask(clip, clip.skeleton, self.perception, self.predictor_name, HandoverConfig(), seed=seed)
+        self.task = HandoverTask(clip, clip.skeleton, self.perception, self.predictor_name, self.config, seed=seed)
         model, arm = self.task.model, self.task.arm
-        self._arm_qadr = [model.jnt_qposadr[model.joint(n).id] for n in arm.arm_joints]
-        self._grip_qadr = [model.jnt_qposadr[model.joint(n).id] for n in arm.gripper_joints]
-        self._arm_range = model.jnt_range[[model.joint(n).id for n in arm.arm_joints]]
+        joints = [model.joint(n).id for n in arm.arm_joints]
+        self._arm_qadr = model.jnt_qposadr[joints]
+        self._arm_act = [_actuator_of(model, n) for n in arm.arm_joints]
+        fingers = [model.joint(n).id for n in arm.gripper_joints]
+        self._grip_qadr, self._grip_open = model.jnt_qposadr[fingers], model.jnt_range[fingers, 1]
+        self._arm_range = model.jnt_range[joints]
+        self._velocity_limits = np.asarray(self.task.robot.velocity_limits or [2.0] * len(joints), dtype=float)
+        self._q_target = self.task.data.qpos[self._arm_qadr].copy()
 
     def _robot_state(self) -> np.ndarray:
         data = self.task.data
-        ee = data.site(self.task.robot.ee_site).xpos
-        return np.concatenate([data.qpos[self._arm_qadr], data.qpos[self._grip_qadr], ee])
+        lo, hi = self._arm_range.T
+        q = 2.0 * (data.qpos[self._arm_qadr] - lo) / (hi - lo) - 1.0
+        qvel = data.qvel[self.task.arm.arm_dofs] / self._velocity_limits
+        opening = np.mean(data.qpos[self._grip_qadr] / self._grip_open)  # 0 shut … 1 fully open
+        return np.concatenate([q, qvel, [opening], data.site(self.task.robot.ee_site).xpos])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -140,66 +181,98 @@ class HandoverEnv(_TestbedEnv):
         self._build(reach_handover(duration=13.5, seed=episode_seed, **kwargs), episode_seed)
         self._reset_history()
         self._push(self.task.perceive())
-        return self._get_obs(), {"phase": "start"}
+        self._potential = self._shaping_potential()
+        return self._get_obs(), {"outcome": None}
+
+    def _shaping_potential(self) -> float:
+        return -min(self._distance(), SHAPING_CAP_M)
+
+    def _distance(self) -> float:
+        return float(np.linalg.norm(self.task.data.site(self.task.robot.ee_site).xpos - self.task._object_true))
+
+    def _joint_step(self, velocity_fraction: np.ndarray) -> np.ndarray:
+        """The joint targets' change this step: the velocity limits honoured, then the gripper's speed."""
+        task = self.task
+        dq = velocity_fraction * self._velocity_limits / task.control_hz
+        jac = np.zeros((3, task.model.nv))
+        mujoco.mj_jacSite(task.model, task.data, jac, None, task.model.site(task.robot.ee_site).id)
+        travel = np.linalg.norm(jac[:, task.arm.arm_dofs] @ dq)
+        limit = self.config.max_speed_mps / task.control_hz
+        return dq * (limit / travel) if travel > limit else dq
 
     def step(self, action):
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != self.action_space.shape or not np.isfinite(action).all():
-            raise ValueError(f"action must be {self.action_space.shape} finite numbers, got {action!r}")
+        action = self._check_action(action)
         task = self.task
-        arm = task.arm
+        lo, hi = self._arm_range.T
+        self._q_target = np.clip(self._q_target + self._joint_step(action[:7]), lo, hi)
         ctrl = task.data.ctrl.copy()
-        model = task.model
-        for name, q in zip(arm.arm_joints, action[:7]):
-            ctrl[_actuator_of(model, name)] = q
-        task.act(arm.with_gripper(ctrl, float(np.clip(action[7], 0.0, 1.0))))
-        terminated = task.done
-        if not terminated:
+        ctrl[self._arm_act] = self._q_target
+        task.act(task.arm.with_gripper(ctrl, float((action[7] + 1.0) / 2.0)))
+        if not task.done:
             self._push(task.perceive())
-        distance = float(np.linalg.norm(task.data.site(task.robot.ee_site).xpos - task._object_true))
-        terms = {"distance": -distance, "success": 10.0 if task.outcome == "success" else 0.0,
-                 "failure": -10.0 if task.outcome in ("contact", "drop", "timeout") else 0.0}
-        info = {"reward_terms": terms, "outcome": task.outcome, "distance_m": distance}
-        return self._get_obs(), float(sum(terms.values())), terminated, False, info
+        potential = self._shaping_potential()
+        terms = {"reward_distance": potential - self._potential, "reward_time": -STEP_COST,
+                 "reward_outcome": OUTCOME_REWARD.get(task.outcome, 0.0)}
+        self._potential = potential
+        info = {"outcome": task.outcome, "distance_m": self._distance(), **terms}
+        terminated = task.outcome in ("success", "contact", "drop")
+        truncated = task.outcome == "timeout"
+        return self._get_obs(), float(sum(terms.values())), terminated, truncated, info
+
+    def expert_action(self) -> np.ndarray:
+        """The action of the testbed's own handover policy now (its phases, forecast and IK), in this
+        environment's action space; calling it advances that policy's state, as a step of it would."""
+        task = self.task
+        ee = task.data.site(task.robot.ee_site).xpos.copy()
+        target, quat, gripper = task.policy(self._percept, ee)
+        command = task.arm.solve(task.limit_speed(target), quat, gripper=gripper)
+        per_step = self._velocity_limits / task.control_hz
+        fraction = {"open": 1.0, "closed": 0.0}[gripper] if isinstance(gripper, str) else float(gripper)
+        arm = np.clip((command.joint_targets - self._q_target) / per_step, -1.0, 1.0)
+        return np.append(arm, 2.0 * fraction - 1.0).astype(np.float32)
 
 
 class TeleopEnv(_TestbedEnv):
     """Teleoperation with the avatar's joints under the agent's control (see the module docstring).
 
     Args:
-        predictor: predictor name.
+        predictor: predictor name; its output is in the observation.
         motion: built-in motion the human performs.
         latency_s: communication latency [s].
         burst_p: bursty limb occlusion level [-].
         noise_m: keypoint noise σ [m].
         history: observed frames in the observation.
         include_prediction: add the predictor's output to the observation.
+        flatten: one flat Box observation instead of a Dict.
         render_mode: None or "rgb_array".
     """
 
-    def __init__(self, *, predictor: str = "zero-velocity", motion: str = "walk", latency_s: float = 0.2,
+    _camera = "overview"
+
+    def __init__(self, *, predictor: str = "h36m-world", motion: str = "walk", latency_s: float = 0.2,
                  burst_p: float = 0.0, noise_m: float = 0.005, history: int = 10, include_prediction: bool = True,
-                 render_mode: str | None = None) -> None:
+                 flatten: bool = False, render_mode: str | None = None) -> None:
         self.motion, self.predictor_name = motion, predictor
         self.perception = PerceptionConfig(line_of_sight=False, burst_p=burst_p, noise_m=noise_m)
         self.teleop = TeleopConfig(latency_s=latency_s, compensate=True, duration_s=10.0)
         self._build(0)
         dim = len(self.task.avatar.actuated_joints)
-        super().__init__(history=history, include_prediction=include_prediction, robot_dim=dim,
-                         render_mode=render_mode)
-        model = self.task.model
-        lo, hi = model.jnt_range[[model.joint(n).id for n in self.task.avatar.actuated_joints]].T
-        self.action_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32))
+        super().__init__(history=history, include_prediction=include_prediction, robot_space=_box((dim,), -1, 1),
+                         flatten=flatten, render_mode=render_mode, steps_total=self.task.steps_total)
+        self.action_space = spaces.Box(-1.0, 1.0, (dim,), np.float32)
 
     def _build(self, seed: int) -> None:
         clip = make_clip(self.motion, duration=10.0, seed=seed)
         self.task = TeleopTask(clip, clip.skeleton, self.perception, self.predictor_name, self.teleop, seed=seed)
         model = self.task.model
-        self._act_qadr = [model.jnt_qposadr[model.joint(n).id] for n in self.task.avatar.actuated_joints]
+        joints = [model.joint(n).id for n in self.task.avatar.actuated_joints]
+        self._act_qadr = model.jnt_qposadr[joints]
         self._act_ids = [_actuator_of(model, n) for n in self.task.avatar.actuated_joints]
+        self._range = model.jnt_range[joints]
 
     def _robot_state(self) -> np.ndarray:
-        return self.task.data.qpos[self._act_qadr].copy()
+        lo, hi = self._range.T
+        return 2.0 * (self.task.data.qpos[self._act_qadr] - lo) / (hi - lo) - 1.0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -209,21 +282,18 @@ class TeleopEnv(_TestbedEnv):
         return self._get_obs(), {}
 
     def step(self, action):
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != self.action_space.shape or not np.isfinite(action).all():
-            raise ValueError(f"action must be {self.action_space.shape} finite numbers, got {action!r}")
+        action = self._check_action(action)
         task = self.task
         command = task.avatar.retarget(task.drive_pose(self._percept))  # the pelvis pose comes from retargeting
+        lo, hi = self._range.T
         ctrl = task.data.ctrl.copy()
-        ctrl[self._act_ids] = action
+        ctrl[self._act_ids] = lo + (action + 1.0) / 2.0 * (hi - lo)
         task.act(ctrl, command.pelvis_pos_world, command.pelvis_quat_world, None)
         record = task._record(self._percept, 0.0)
-        terminated = task.done
-        if not terminated:
+        if not task.done:
             self._push(task.perceive())
-        terms = {"tracking": -record.error_m}
-        return self._get_obs(), float(sum(terms.values())), terminated, False, \
-            {"reward_terms": terms, "tracking_error_m": record.error_m}
+        info = {"tracking_error_m": record.error_m, "reward_tracking": -record.error_m}
+        return self._get_obs(), -record.error_m, False, task.done, info
 
 
 def _actuator_of(model, joint_name: str) -> int:
@@ -232,14 +302,3 @@ def _actuator_of(model, joint_name: str) -> int:
     if not ids:
         raise ValueError(f"joint {joint_name!r} has no actuator")
     return ids[0]
-
-
-def register_envs() -> None:
-    """Register both environments (idempotent)."""
-    for env_id, entry, steps in (("unimask_sim/Handover-v0", "sim.envs:HandoverEnv", 325),
-                                 ("unimask_sim/Teleop-v0", "sim.envs:TeleopEnv", 250)):
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry, max_episode_steps=steps)
-
-
-register_envs()

@@ -10,7 +10,6 @@ import csv
 import io
 import json
 import math
-import os
 import platform
 from collections.abc import Sequence
 from pathlib import Path
@@ -152,13 +151,12 @@ class VideoWriter:
     reconstruction of now in green, the forecast frame the task acts on in translucent red. With
     ``views`` (the perception's :class:`sim.occlusion.Camera` s), each frame also shows, side by side, what
     each camera sees from its pose and vertical field of view, the true joints it saw drawn green and the
-    ones it did not see red. Needs an OpenGL context without a screen: ``MUJOCO_GL=egl`` (set here if
-    unset) or ``osmesa``.
+    ones it did not see red. Needs an OpenGL context without a screen: ``import sim`` picks EGL or
+    OSMesa when ``MUJOCO_GL`` is unset and there is no display.
     """
 
     def __init__(self, path: str | Path, model, *, fps: float, camera: str = "overview", width: int = 640,
                  height: int = 480, views=()) -> None:
-        os.environ.setdefault("MUJOCO_GL", "egl")
         import imageio.v2 as imageio
         import mujoco
 

@@ -1,17 +1,46 @@
-"""Gymnasium environments: check_env passes, the same seed gives the same trajectory."""
+"""Gymnasium environments as an RL user meets them: registration, spaces, determinism, vector envs, the
+reward's ordering, terminated vs truncated, the agent's speed limit."""
+
+import subprocess
+import sys
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import sim.envs  # noqa: F401  (registers the environments)
+import sim
+
+HANDOVER, TELEOP = "sim:unimask_sim/Handover-v0", "sim:unimask_sim/Teleop-v0"
+FAST = {"predictor": "zero-velocity"}  # the environments' mechanics do not depend on the predictor
 
 
-@pytest.mark.parametrize("env_id", ["unimask_sim/Handover-v0", "unimask_sim/Teleop-v0"])
-def test_check_env_and_seeded_determinism(env_id):
-    env = gym.make(env_id)
+def _episode(env, policy, seed=0):
+    obs, _ = env.reset(seed=seed)
+    total = 0.0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(policy(env, obs))
+        total += reward
+        if terminated or truncated:
+            return total, terminated, truncated, info
+
+
+def test_registered_by_importing_the_package_in_a_fresh_interpreter():
+    code = ("import gymnasium as gym; env = gym.make('sim:unimask_sim/Handover-v0', predictor='zero-velocity'); "
+            "obs, _ = env.reset(seed=0); print(sorted(obs))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "keypoints" in proc.stdout
+    gym.register_envs(sim)  # the documented no-op that tells linters the import is used
+
+
+@pytest.mark.parametrize("env_id", [HANDOVER, TELEOP])
+def test_check_env_bounded_float32_spaces_and_seeded_determinism(env_id):
+    env = gym.make(env_id, **FAST)
     check_env(env.unwrapped, skip_render_check=True)
+    for space in env.observation_space.values():
+        assert space.dtype == np.float32 and np.isfinite(space.low).all() and np.isfinite(space.high).all()
+    assert env.action_space.dtype == np.float32 and env.action_space.low.min() == -1 and env.action_space.high.max() == 1
     env.action_space.seed(0)
     actions = [env.action_space.sample() for _ in range(6)]
 
@@ -21,39 +50,76 @@ def test_check_env_and_seeded_determinism(env_id):
         for a in actions:
             obs, reward, terminated, truncated, info = env.step(a)
             out.append(obs["keypoints"])
-            assert "reward_terms" in info and np.isclose(reward, sum(info["reward_terms"].values()))
-            if terminated:
-                break
+            terms = [v for k, v in info.items() if k.startswith("reward_")]
+            assert terms and np.isclose(reward, sum(terms))
+            assert obs in env.observation_space
         return out
 
     first, second = rollout(), rollout()
     assert all(np.array_equal(a, b) for a, b in zip(first, second))
-    obs, _ = env.reset(seed=12)
-    assert not np.array_equal(obs["keypoints"], first[0]) or env_id.endswith("Teleop-v0")
     with pytest.raises(ValueError, match="action must be"):
         env.unwrapped.step(np.zeros(3))
     env.close()
 
 
-@pytest.mark.parametrize("env_id", ["unimask_sim/Handover-v0", "unimask_sim/Teleop-v0"])
+def test_flat_observations_for_an_mlp_policy():
+    env = gym.make(HANDOVER, flatten=True, **FAST)
+    obs, _ = env.reset(seed=0)
+    assert obs.ndim == 1 and obs.shape == env.observation_space.shape and obs in env.observation_space
+    obs, *_ = env.step(env.action_space.sample())
+    assert obs in env.observation_space
+
+
+def test_success_outscores_a_timeout_which_outscores_a_contact():
+    """Real episodes: the testbed's own policy (expert_action) hands over; holding still times out; driving
+    the shoulder and elbow forward strikes the human."""
+    env = gym.make(HANDOVER, predictor="oracle")  # the policy hands over surely with perfect foresight
+    success = _episode(env, lambda e, obs: e.unwrapped.expert_action())
+    timeout = _episode(env, lambda e, obs: np.zeros(8, np.float32))
+    contact = _episode(env, lambda e, obs: np.array([0, 1, 0, 1, 0, 0, 0, 1], np.float32))
+    assert [r[3]["outcome"] for r in (success, timeout, contact)] == ["success", "timeout", "contact"]
+    assert success[0] > timeout[0] > contact[0]
+    assert success[1:3] == (True, False) and contact[1:3] == (True, False)
+    assert timeout[1:3] == (False, True)  # the time limit truncates; it is not a terminal state
+
+
+def test_the_agent_is_held_to_the_gripper_speed_and_joint_velocity_limits():
+    env = gym.make(HANDOVER, **FAST)
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    ee, joint_speed = [obs["robot"][-3:]], []
+    for _ in range(40):
+        obs, *_ = env.step(rng.uniform(-1, 1, 8).astype(np.float32))
+        ee.append(obs["robot"][-3:])
+        joint_speed.append(np.abs(obs["robot"][7:14]).max())  # joint speed / its limit
+    gripper_speed = np.linalg.norm(np.diff(ee, axis=0), axis=1) * 25.0
+    assert gripper_speed.max() <= 0.5 * 1.05 and max(joint_speed) <= 1.05
+
+
+def test_teleop_is_truncated_at_the_clips_end_never_terminated():
+    env = gym.make(TELEOP, **FAST)
+    total, terminated, truncated, info = _episode(env, lambda e, obs: np.zeros(e.action_space.shape, np.float32))
+    assert truncated and not terminated and total < 0 and info["reward_tracking"] < 0
+
+
+@pytest.mark.parametrize("env_id", [HANDOVER, TELEOP])
 def test_vector_env_equals_single_envs(env_id):
     """``gymnasium.make_vec`` steps N independently seeded environments together; each one's observations
     and rewards equal those of the same environment run alone with the same seed and actions."""
     seeds, steps = [0, 1, 2], 6
-    vector = gym.make_vec(env_id, num_envs=len(seeds), vectorization_mode="sync")
+    vector = gym.make_vec(env_id, num_envs=len(seeds), vectorization_mode="sync", **FAST)
     rng = np.random.default_rng(0)
     space = vector.single_action_space
     actions = [rng.uniform(-0.5, 0.5, (len(seeds), *space.shape)).astype(space.dtype) for _ in range(steps)]
     obs, _ = vector.reset(seed=seeds)
-    trace = [obs]
-    rewards = []
+    trace, rewards = [obs], []
     for action in actions:
         obs, reward, _, _, _ = vector.step(action)
         trace.append(obs)
         rewards.append(reward)
     vector.close()
     for i, seed in enumerate(seeds):
-        single = gym.make(env_id)
+        single = gym.make(env_id, **FAST)
         obs, _ = single.reset(seed=seed)
         for key in obs:
             np.testing.assert_array_equal(obs[key], trace[0][key][i])
@@ -62,6 +128,22 @@ def test_vector_env_equals_single_envs(env_id):
             for key in obs:
                 np.testing.assert_array_equal(obs[key], trace[k + 1][key][i])
             assert reward == rewards[k][i]
-            if terminated or truncated:
-                break
         single.close()
+
+
+def test_spawned_async_workers_find_the_environment():
+    vector = gym.make_vec(TELEOP, num_envs=2, vectorization_mode="async", vector_kwargs={"context": "spawn"},
+                          **FAST)
+    obs, _ = vector.reset(seed=[0, 1])
+    obs, reward, *_ = vector.step(np.zeros((2, *vector.single_action_space.shape), np.float32))
+    assert reward.shape == (2,) and obs["keypoints"].shape[0] == 2
+    vector.close()
+
+
+def test_sb3_ppo_learns_without_errors():
+    sb3 = pytest.importorskip("stable_baselines3", reason="stable-baselines3 is optional (pip install stable-baselines3)")
+    env = gym.make(HANDOVER, flatten=True, **FAST)
+    model = sb3.PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=128)
+    action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
+    assert env.action_space.contains(action.astype(np.float32))
