@@ -118,30 +118,55 @@ def plot_run(out_dir: str | Path, rows: Sequence[dict], metrics: dict, error_key
 
 
 def plot_sweep(path: str | Path, summary: Sequence[dict], x_key: str, series_key: str | None,
-               y_keys: Sequence[str]) -> Path:
-    """One panel per metric in ``y_keys``: mean against ``x_key``, one line per ``series_key`` value."""
+               y_keys: Sequence[tuple[str, str]]) -> Path:
+    """One panel per metric: its mean with the 95 % interval as an error bar against ``x_key`` (a numeric
+    axis when every value is a number, categories otherwise), one series per ``series_key`` value, each
+    point labelled with its n. ``y_keys``: (summary column, prefix of its ``_ci95_low``/``_high`` columns)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(y_keys), figsize=(4.2 * len(y_keys), 3.4), squeeze=False)
-    series = sorted({str(r.get(series_key, "")) for r in summary}) if series_key else [""]
-    for ax, y_key in zip(axes[0], y_keys):
-        for name in series:
-            pts = sorted((float(r[x_key]), r[y_key]) for r in summary
-                         if (not series_key or str(r.get(series_key)) == name) and r.get(y_key) not in (None, ""))
-            if pts:
-                ax.plot(*zip(*pts), "o-", label=name or None)
+    xs = list(dict.fromkeys(r[x_key] for r in summary))
+    numeric = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in xs)
+    position = {x: (float(x) if numeric else i) for i, x in enumerate(xs)}
+    series = list(dict.fromkeys(str(r.get(series_key, "")) for r in summary)) if series_key else [""]
+    width = 0.0 if numeric else 0.8 / len(series)  # categorical points side by side within a category
+    fig, axes = plt.subplots(1, len(y_keys), figsize=(max(4.2, 0.5 * len(xs) * len(series)) * len(y_keys), 3.6),
+                             squeeze=False)
+    for ax, (y_key, ci) in zip(axes[0], y_keys):
+        for s_index, name in enumerate(series):
+            rows = [r for r in summary if (not series_key or str(r.get(series_key)) == name)
+                    and _is_real(r.get(y_key))]
+            rows.sort(key=lambda r: position[r[x_key]])
+            if not rows:
+                continue
+            x = [position[r[x_key]] + (s_index - (len(series) - 1) / 2) * width for r in rows]
+            y = [float(r[y_key]) for r in rows]
+            low = [y_i - float(r[f"{ci}_ci95_low"]) if _is_real(r.get(f"{ci}_ci95_low")) else 0.0
+                   for y_i, r in zip(y, rows)]
+            high = [float(r[f"{ci}_ci95_high"]) - y_i if _is_real(r.get(f"{ci}_ci95_high")) else 0.0
+                    for y_i, r in zip(y, rows)]
+            ax.errorbar(x, y, yerr=[low, high], fmt="o-" if numeric else "o", capsize=3, label=name or None)
+            for x_i, y_i, r in zip(x, y, rows):
+                ax.annotate(f"n={r.get('n', '?')}", (x_i, y_i), textcoords="offset points", xytext=(3, 3),
+                            fontsize=6, alpha=0.7)
+        if not numeric:
+            ax.set_xticks(range(len(xs)), [str(x) for x in xs], rotation=30, ha="right", fontsize=7)
+            ax.set_xlim(-0.6, len(xs) - 0.4)
         ax.set_xlabel(x_key)
-        ax.set_ylabel(y_key)
+        ax.set_ylabel(f"{y_key} (95 % CI)")
         ax.grid(alpha=0.3)
     if series_key:
-        axes[0][0].legend(fontsize=8, title=series_key, title_fontsize=8)
+        axes[0][0].legend(fontsize=7, title=series_key, title_fontsize=7)
     fig.tight_layout()
     _save(fig, Path(path))
     plt.close(fig)
     return Path(path)
+
+
+def _is_real(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 class VideoWriter:

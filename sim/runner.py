@@ -269,14 +269,14 @@ def aggregate_sweep(scenario: Scenario, out_dir: Path) -> list[dict]:
     columns = list(dict.fromkeys(k for r in rows for k in r))
     write_csv(out_dir / "episodes.csv", [{c: r.get(c, "") for c in columns} for r in rows])
     write_csv(out_dir / "summary.csv", summary)
-    numeric = [k for k in grid if all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                      for v in scenario.sweep.grid[k])]
-    if numeric:
-        x_key = numeric[0]
+    if grid:  # every grid gets its plot: a numeric key on the x axis if there is one, else the first key
+        numeric = [k for k in grid if all(_is_number(v) for v in scenario.sweep.grid[k])]
+        x_key = (numeric or grid)[0]
         series = next((k for k in grid if k != x_key), None)
-        y_keys = ["success_rate", "time_to_handover_rmst_s", "forecast_mm.400_mean"] \
-            if scenario.scenario.task == "handover" else \
-            ["tracking_error_mean_m_mean", "residual_lag_s_mean", "forecast_mm.400_mean"]
+        y_keys = [("success_rate", "success_rate"), ("time_to_handover_rmst_s", "time_to_handover_rmst"),
+                  ("forecast_mm.400_mean", "forecast_mm.400")] if scenario.scenario.task == "handover" else \
+            [("tracking_error_mean_m_mean", "tracking_error_mean_m"), ("residual_lag_s_mean", "residual_lag_s"),
+             ("forecast_mm.400_mean", "forecast_mm.400")]
         plot_sweep(out_dir / "sweep.png", summary, x_key, series, y_keys)
     return summary
 

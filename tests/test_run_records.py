@@ -51,6 +51,7 @@ def test_sweep_keys_can_be_set_and_a_shadowed_override_is_refused(tmp_path):
     assert sorted(p.parent.parent.name for p in (tmp_path / "sw" / "cells").glob("*/seed_*/metrics.json")) == \
         ["name=constant-velocity", "name=zero-velocity"]
     assert "sweep.seeds=1" in (tmp_path / "sw" / "command.txt").read_text()
+    assert (tmp_path / "sw" / "sweep.png").stat().st_size > 10_000  # a categorical grid is plotted too
     assert tomllib.loads((tmp_path / "sw" / "scenario.toml").read_text())["sweep"]["seeds"] == 1
     shadowed = _sim("sweep", HANDOVER, "--set", "predictor.name=kalman", "--out", str(tmp_path / "sw2"), cwd=tmp_path)
     assert shadowed.returncode == 2 and "--set predictor.name: the sweep's grid sets it" in shadowed.stderr
