@@ -1,4 +1,5 @@
-"""Run outputs: metrics JSON, per-step CSV, plots and video, each written atomically (temporary file + rename).
+"""Run outputs: metrics JSON, per-step CSV, figures and video, each written atomically (temporary file +
+rename); the plots themselves are in :mod:`sim.plots`.
 
 ``metrics.json`` is deterministic for a scenario and seed: keys sorted, floats rounded, no wall-clock
 times (those go to ``timing.json``), so two runs of the same seed give byte-identical files.
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["versions", "write_json", "write_csv", "write_text", "plot_run", "plot_sweep", "VideoWriter"]
+__all__ = ["versions", "write_json", "write_csv", "write_text", "save_figure", "VideoWriter"]
 
 
 def versions() -> dict[str, str]:
@@ -74,99 +75,8 @@ def write_csv(path: str | Path, rows: Sequence[dict]) -> None:
     _atomic_write(Path(path), lambda tmp: tmp.write_text(buffer.getvalue()))
 
 
-def _save(fig, path: Path) -> None:
+def save_figure(fig, path: Path) -> None:
     _atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
-
-
-def plot_run(out_dir: str | Path, rows: Sequence[dict], metrics: dict, error_key: str, error_label: str) -> list[Path]:
-    """error_over_time.png (``error_key`` of each step) and error_vs_horizon.png (open-loop forecast)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out_dir = Path(out_dir)
-    t = np.array([r["t"] for r in rows], dtype=float)
-    err = np.array([np.nan if r[error_key] == "" else r[error_key] for r in rows], dtype=float)
-    vis = np.array([r["visible_fraction"] for r in rows], dtype=float)
-    fig, ax = plt.subplots(figsize=(7, 3.2))
-    ax.plot(t, err * 1e3, lw=1.2, label=error_label)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("error [mm]")
-    ax2 = ax.twinx()
-    ax2.fill_between(t, 0, 1 - vis, color="0.6", alpha=0.3, step="mid", label="hidden joints (share)")
-    ax2.set_ylim(0, 1)
-    ax2.set_ylabel("hidden share")
-    ax.set_title(f"{metrics.get('scenario', '')} · seed {metrics.get('seed', '')} · {metrics.get('predictor', '')}")
-    ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    paths = [out_dir / "error_over_time.png"]
-    _save(fig, paths[0])
-    plt.close(fig)
-    forecast = {int(h): v for h, v in metrics.get("forecast_mm", {}).items() if v is not None}
-    if forecast:
-        fig, ax = plt.subplots(figsize=(4.5, 3.2))
-        ax.plot(list(forecast), list(forecast.values()), "o-")
-        ax.set_xlabel("horizon [ms]")
-        ax.set_ylabel("MPJPE [mm]")
-        ax.set_title("open-loop forecast error")
-        fig.tight_layout()
-        paths.append(out_dir / "error_vs_horizon.png")
-        _save(fig, paths[-1])
-        plt.close(fig)
-    return paths
-
-
-def plot_sweep(path: str | Path, summary: Sequence[dict], x_key: str, series_key: str | None,
-               y_keys: Sequence[tuple[str, str]]) -> Path:
-    """One panel per metric: its mean with the 95 % interval as an error bar against ``x_key`` (a numeric
-    axis when every value is a number, categories otherwise), one series per ``series_key`` value, each
-    point labelled with its n. ``y_keys``: (summary column, prefix of its ``_ci95_low``/``_high`` columns)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    xs = list(dict.fromkeys(r[x_key] for r in summary))
-    numeric = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in xs)
-    position = {x: (float(x) if numeric else i) for i, x in enumerate(xs)}
-    series = list(dict.fromkeys(str(r.get(series_key, "")) for r in summary)) if series_key else [""]
-    width = 0.0 if numeric else 0.8 / len(series)  # categorical points side by side within a category
-    fig, axes = plt.subplots(1, len(y_keys), figsize=(max(4.2, 0.5 * len(xs) * len(series)) * len(y_keys), 3.6),
-                             squeeze=False)
-    for ax, (y_key, ci) in zip(axes[0], y_keys):
-        for s_index, name in enumerate(series):
-            rows = [r for r in summary if (not series_key or str(r.get(series_key)) == name)
-                    and _is_real(r.get(y_key))]
-            rows.sort(key=lambda r: position[r[x_key]])
-            if not rows:
-                continue
-            x = [position[r[x_key]] + (s_index - (len(series) - 1) / 2) * width for r in rows]
-            y = [float(r[y_key]) for r in rows]
-            low = [y_i - float(r[f"{ci}_ci95_low"]) if _is_real(r.get(f"{ci}_ci95_low")) else 0.0
-                   for y_i, r in zip(y, rows)]
-            high = [float(r[f"{ci}_ci95_high"]) - y_i if _is_real(r.get(f"{ci}_ci95_high")) else 0.0
-                    for y_i, r in zip(y, rows)]
-            ax.errorbar(x, y, yerr=[low, high], fmt="o-" if numeric else "o", capsize=3, label=name or None)
-            for x_i, y_i, r in zip(x, y, rows):
-                ax.annotate(f"n={r.get('n', '?')}", (x_i, y_i), textcoords="offset points", xytext=(3, 3),
-                            fontsize=6, alpha=0.7)
-        if not numeric:
-            ax.set_xticks(range(len(xs)), [str(x) for x in xs], rotation=30, ha="right", fontsize=7)
-            ax.set_xlim(-0.6, len(xs) - 0.4)
-        ax.set_xlabel(x_key)
-        ax.set_ylabel(f"{y_key} (95 % CI)")
-        ax.grid(alpha=0.3)
-    if series_key:
-        axes[0][0].legend(fontsize=7, title=series_key, title_fontsize=7)
-    fig.tight_layout()
-    _save(fig, Path(path))
-    plt.close(fig)
-    return Path(path)
-
-
-def _is_real(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 class VideoWriter:

@@ -25,10 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from sim.report import VideoWriter, plot_run, plot_sweep, versions, write_csv, write_json, write_text
+from sim.plots import plot_run, plot_sweep
+from sim.report import VideoWriter, versions, write_csv, write_json, write_text
 from sim.scenario import SECTIONS, Scenario, build_task, parse_scenario, scenario_toml, sweep_cells
 from sim.stats import censored_times, mean_ci, paired_diff, wilson_ci
 from sim.tasks.handover import OUTCOMES
+from sim.tasks.teleop import LIMB_SITES
 
 FAILURES = tuple(o for o in OUTCOMES if o != "success")
 
@@ -69,9 +71,7 @@ def run_scenario(scenario: Scenario, seed: int, out_dir: str | Path, *, video: b
     write_json(out_dir / "metrics.json", metrics)
     write_csv(out_dir / "steps.csv", rows)
     write_json(out_dir / "timing.json", _timing(plan_ms, predictor_ms, task.control_hz))
-    error_key, label = ("recon_error_m", "reconstruction error (predicted joints)") if is_handover else \
-        ("tracking_error_m", "avatar tracking error")
-    plot_run(out_dir, rows, metrics, error_key, label)
+    plot_run(out_dir, rows, metrics)
     if writer is not None:
         writer.close()
     return metrics
@@ -94,6 +94,9 @@ def _step_rows(task, records) -> list[dict]:
     recon = task.log.per_step_reconstruction_mm()
     forecast = task.log.per_step_forecast_mm(_HORIZON_COLUMN_MS)
     names = task.skeleton.joint_names
+    sites = getattr(task, "sites", ())  # teleop: the avatar's error sites, grouped by limb for the columns
+    limbs = {limb: [sites.index(s) for s in group if s in sites] for limb, group in LIMB_SITES.items()} \
+        if sites else {}
     rows = []
     for i, r in enumerate(records):
         p = r.percept
@@ -104,7 +107,7 @@ def _step_rows(task, records) -> list[dict]:
                                f"forecast_{_HORIZON_COLUMN_MS}ms_error_m": _mm_to_m(forecast[i])}
         for camera, seen in (p.seen_by or {}).items():  # what each camera saw when the frame was taken
             row[f"seen_by_{camera}"] = "".join("1" if v else "0" for v in seen)
-        row.update(_robot_columns(r))
+        row.update(_robot_columns(r, limbs))
         for j, name in enumerate(names):
             for axis, value in zip("xyz", p.truth[j]):
                 row[f"{name}_{axis}"] = round(float(value), 6)
@@ -112,12 +115,15 @@ def _step_rows(task, records) -> list[dict]:
     return rows
 
 
-def _robot_columns(r) -> dict[str, Any]:
+def _robot_columns(r, sites_by_limb: dict[str, list[int]]) -> dict[str, Any]:
     if hasattr(r, "phase"):  # handover
-        return {"phase": r.phase, **_xyz("ee", r.ee), **_xyz("target", r.target), **_xyz("object", r.object_true),
-                "gripper_m": round(r.gripper, 6), "fingers_on_object": r.fingers_on_object,
-                "human_holds": int(r.human_holds), "robot_human_contacts": r.human_contacts}
-    return {"tracking_error_m": round(r.error_m, 6), **_xyz("avatar_pelvis", r.avatar_sites[0]),
+        return {"phase": r.phase, **_xyz("ee", r.ee), **_xyz("target", r.target), **_xyz("aim", r.aim),
+                **_xyz("object", r.object_true), "gripper_m": round(r.gripper, 6),
+                "fingers_on_object": r.fingers_on_object, "human_holds": int(r.human_holds),
+                "robot_human_contacts": r.human_contacts, "separation_m": round(r.separation_m, 6)}
+    site_error = np.linalg.norm(r.avatar_sites - r.reference_sites, axis=-1)
+    limbs = {f"error_{limb}_m": round(float(site_error[cols].mean()), 6) for limb, cols in sites_by_limb.items()}
+    return {"tracking_error_m": round(r.error_m, 6), **limbs, **_xyz("avatar_pelvis", r.avatar_sites[0]),
             **_xyz("reference_pelvis", r.reference_sites[0])}
 
 

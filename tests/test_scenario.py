@@ -76,8 +76,27 @@ def test_run_writes_outputs_and_same_seed_gives_identical_metrics(tmp_path):
     assert metrics["outcome"] in ("success", "contact", "drop", "timeout")
     header, *rows = (tmp_path / "a" / "steps.csv").read_text().splitlines()
     assert len(rows) == metrics["steps"] and "mask" in header and "RightHand_x" in header and "ee_x" in header
-    for name in ("error_over_time.png", "error_vs_horizon.png", "timing.json"):
+    for name in ("error_over_time.png", "error_vs_horizon.png", "handover.png", "timing.json"):
         assert (tmp_path / "a" / name).stat().st_size > 0
+    # The pictures' per-step columns agree with the episode's metrics.
+    import csv
+
+    steps = list(csv.DictReader((tmp_path / "a" / "steps.csv").open()))
+    separation = [float(r["separation_m"]) for r in steps]
+    assert min(separation) == pytest.approx(metrics["min_robot_human_distance_m"], abs=1e-5)
+    assert set(metrics["forecast_held_mm"]) == set(metrics["forecast_mm"])
+
+
+def test_teleop_steps_have_per_limb_errors_that_match_the_metrics(tmp_path):
+    import csv
+
+    out = tmp_path / "t"
+    assert main(["run", str(SCENARIOS / "teleop_latency.toml"), "--out", str(out), "--set", "teleop.duration_s=2.0"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    steps = [r for r in csv.DictReader((out / "steps.csv").open()) if float(r["t"]) >= metrics["warmup_s"] - 1e-9]
+    for limb, scored in metrics["tracking_error_per_limb"].items():
+        per_step = np.mean([float(r[f"error_{limb}_m"]) for r in steps])
+        assert per_step == pytest.approx(scored["mean_m"], abs=2e-6), limb
 
 
 def test_teleop_run_and_video(tmp_path, offscreen_gl):

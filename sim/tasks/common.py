@@ -432,10 +432,12 @@ class ForecastLog:
         return out
 
     def summary(self, horizons_ms: tuple[int, ...] = HORIZONS_MS) -> dict:
-        """{"reconstruction_mm", "reconstruction_hidden_mm", "forecast_mm": {horizon: MPJPE}} (means)."""
+        """{"reconstruction_mm", "reconstruction_hidden_mm", "forecast_mm": {horizon: MPJPE}, "forecast_held_mm":
+        the same for the reconstruction of now held (what no forecast would have scored)} (means)."""
         steps = len(self._truth)
         all_err, hidden_err = [], []
         forecast: dict[int, list[float]] = {h: [] for h in horizons_ms}
+        held: dict[int, list[float]] = {h: [] for h in horizons_ms}  # the same reconstruction, not forecast
         for obs_time, visible, now, future in self._entries:
             i = self._step_of(obs_time)
             if i < 0:
@@ -449,10 +451,12 @@ class ForecastLog:
                 j = self._step_of(obs_time + k / self.fps)
                 if 1 <= k <= len(future) and j < steps:
                     forecast[h].append(np.linalg.norm(future[k - 1] - self._truth[j], axis=-1).mean())
+                    held[h].append(np.linalg.norm(now - self._truth[j], axis=-1).mean())
         return {
             "reconstruction_mm": _mean_mm(all_err),
             "reconstruction_hidden_mm": _mean_mm(hidden_err),
             "forecast_mm": {str(h): _mean_mm(v) for h, v in forecast.items()},
+            "forecast_held_mm": {str(h): _mean_mm(v) for h, v in held.items()},
         }
 
 

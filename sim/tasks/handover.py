@@ -175,6 +175,8 @@ class HandoverStep(NamedTuple):
     human_holds: bool
     human_contacts: int
     plan_ms: float  # policy + IK
+    aim: np.ndarray  # (3,) where the policy heads (the meeting point, before the speed limit)
+    separation_m: float  # closest robot–human distance after the physics steps
 
 
 class HandoverTask:
@@ -482,7 +484,8 @@ class HandoverTask:
             percept.t, self.phase, percept, self._object_true.copy(),
             self.object_point(percept.now, self._predicted_joints), command.target_pos_world,
             self.data.site(self.robot.ee_site).xpos.copy(), float(np.mean(self.data.qpos[self._finger_qadr])),
-            self._fingers_on_object(), self.human_holds, self._human_contact_count, plan_ms)
+            self._fingers_on_object(), self.human_holds, self._human_contact_count, plan_ms, target.copy(),
+            self.safety.distance)
 
     # -- rules --
 
