@@ -25,6 +25,8 @@
   </visual>
 
   <asset>
+    <texture name="sky" type="skybox" builtin="gradient" width="64" height="64" rgb1="0.78 0.82 0.88"
+             rgb2="0.45 0.5 0.56"/>
     <texture name="floor_grid" type="2d" builtin="checker" width="256" height="256"
              rgb1="0.42 0.45 0.48" rgb2="0.36 0.39 0.42"/>
     <material name="floor" texture="floor_grid" texrepeat="8 8" reflectance="0"/>

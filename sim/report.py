@@ -79,11 +79,31 @@ def save_figure(fig, path: Path) -> None:
     _atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
 
 
+GHOST_NOW_RGBA = (0.1, 0.85, 0.95, 0.85)
+GHOST_AHEAD_RGBA = (0.65, 0.3, 1.0, 0.6)
+
+
+def _write_caption(frame: np.ndarray, lines: Sequence[str]) -> np.ndarray:
+    """``lines`` in white on a dark box in the frame's top-left corner (Pillow's built-in font)."""
+    if not lines:
+        return frame
+    from PIL import Image, ImageDraw
+
+    image = Image.fromarray(frame)
+    draw = ImageDraw.Draw(image, "RGBA")
+    width = max(draw.textlength(line) for line in lines)
+    draw.rectangle((4, 4, 12 + width, 8 + 12 * len(lines)), fill=(0, 0, 0, 150))
+    for i, line in enumerate(lines):
+        draw.text((8, 6 + 12 * i), line, fill=(255, 255, 255, 255))
+    return np.asarray(image)
+
+
 class VideoWriter:
     """MP4 from MuJoCo's offscreen renderer: the scene (human, robot) plus the prediction as a ghost.
 
     The ghost is drawn as spheres added to the rendered scene only (the model is untouched): the
-    reconstruction of now in green, the forecast frame the task acts on in translucent red. With
+    reconstruction of now in cyan, the forecast frame the task acts on in translucent violet; a caption
+    (time, phase, outcome, hidden limbs) sits in the top-left corner. With
     ``views`` (the perception's :class:`sim.occlusion.Camera` s), each frame also shows, side by side, what
     each camera sees from its pose and vertical field of view, the true joints it saw drawn green and the
     ones it did not see red. Needs an OpenGL context without a screen: ``import sim`` picks EGL or
@@ -115,14 +135,16 @@ class VideoWriter:
         scene.ngeom += 1
 
     def add_frame(self, data, now: np.ndarray | None = None, ahead: np.ndarray | None = None,
-                  truth: np.ndarray | None = None, seen_by: dict | None = None) -> None:
+                  truth: np.ndarray | None = None, seen_by: dict | None = None, caption: Sequence[str] = ()) -> None:
+        """One frame: the scene with the ghost (``now`` cyan, the forecast ``ahead`` violet: colours no body
+        part has), the cameras' views beside it, and the ``caption`` lines written over its top-left corner."""
         self.renderer.update_scene(data, camera=self.camera)
-        for points, rgba in ((now, (0.2, 0.9, 0.3, 0.9)), (ahead, (0.95, 0.2, 0.2, 0.45))):
+        for points, rgba, radius in ((now, GHOST_NOW_RGBA, 0.03), (ahead, GHOST_AHEAD_RGBA, 0.04)):
             if points is not None:
                 for p in points:
                     if np.isfinite(p).all():
-                        self._sphere(p, rgba, 0.025)
-        frames = [self.renderer.render()]
+                        self._sphere(p, rgba, radius)
+        frames = [_write_caption(self.renderer.render(), caption)]
         for view in self.views:
             frames.append(self._camera_view(data, view, truth, (seen_by or {}).get(view.name)))
         self._writer.append_data(np.concatenate(frames, axis=1))

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.occlusion import limb_groups
 from sim.plots import plot_run, plot_sweep
 from sim.report import VideoWriter, versions, write_csv, write_json, write_text
 from sim.scenario import SECTIONS, Scenario, build_task, parse_scenario, scenario_toml, sweep_cells
@@ -62,7 +63,8 @@ def run_scenario(scenario: Scenario, seed: int, out_dir: str | Path, *, video: b
         predictor_ms.append(record.percept.predictor_ms)
         if writer is not None:
             p = record.percept
-            writer.add_frame(task.data, p.now, _ahead(task, p), truth=p.truth, seen_by=p.seen_by)
+            writer.add_frame(task.data, p.now, _ahead(task, p), truth=p.truth, seen_by=p.seen_by,
+                             caption=_caption(task, record))
         bar.update(1)
     bar.close()
     metrics = {"scenario": scenario.name, "task": scenario.scenario.task, "seed": seed,
@@ -75,6 +77,17 @@ def run_scenario(scenario: Scenario, seed: int, out_dir: str | Path, *, video: b
     if writer is not None:
         writer.close()
     return metrics
+
+
+def _caption(task, record) -> list[str]:
+    """The video's overlay: time, phase, outcome so far, the limbs wholly hidden from the sensor."""
+    visible = record.percept.visible
+    hidden = [limb.replace("_", " ") for limb, joints in limb_groups(task.skeleton).items()
+              if not visible[list(joints)].any()]
+    phase = f"   phase {record.phase}" if hasattr(record, "phase") else ""
+    return [f"t {record.percept.t:5.2f} s{phase}   outcome {getattr(task, 'outcome', None) or '-'}",
+            f"{100 * (1 - visible.mean()):.0f} % of joints hidden; whole limbs: {', '.join(hidden) or 'none'}",
+            "ghost: cyan = now, violet = forecast"]
 
 
 def _ahead(task, percept) -> np.ndarray:

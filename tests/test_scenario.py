@@ -120,6 +120,9 @@ def test_video_shows_what_each_camera_sees(tmp_path, offscreen_gl):
     frame = imageio.get_reader(out / "video.mp4").get_data(5)
     assert frame.shape[:2] == (480, 3 * 640)
     assert frame[:, 640:1280].std() > 5  # the tripod's view is not blank
+    assert frame[:24, 300:640].mean() > 80  # a sky above the floor, not a black band
+    caption = frame[6:42, 8:150]
+    assert (caption > 220).any() and (caption < 50).any()  # white text on the dark overlay box
 
 def test_sweep_runs_cells_resumes_and_aggregates(tmp_path):
     scenario = {"scenario": {"name": "s", "task": "teleop"}, "perception": {"line_of_sight": False},
