@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.html_report import write_run_report, write_sweep_report
 from sim.occlusion import limb_groups
 from sim.plots import plot_run, plot_sweep
 from sim.report import VideoWriter, versions, write_csv, write_json, write_text
@@ -76,6 +77,7 @@ def run_scenario(scenario: Scenario, seed: int, out_dir: str | Path, *, video: b
     plot_run(out_dir, rows, metrics)
     if writer is not None:
         writer.close()
+    write_run_report(out_dir, metrics)
     return metrics
 
 
@@ -297,6 +299,7 @@ def aggregate_sweep(scenario: Scenario, out_dir: Path) -> list[dict]:
             [("tracking_error_mean_m_mean", "tracking_error_mean_m"), ("residual_lag_s_mean", "residual_lag_s"),
              ("forecast_mm.400_mean", "forecast_mm.400")]
         plot_sweep(out_dir / "sweep.png", summary, x_key, series, y_keys)
+    write_sweep_report(out_dir, scenario.name, summary, grid)
     return summary
 
 

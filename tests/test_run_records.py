@@ -33,6 +33,9 @@ def test_a_run_with_overrides_gets_its_own_folder_and_its_scenario_repeats_it(tm
     assert (run_dir / "metrics.json").is_file() and not (tmp_path / "runs" / "handover" / "seed_3").exists()
     command = (run_dir / "command.txt").read_text()
     assert command.startswith("unimask-sim run") and "perception.burst_p=0.5" in command
+    report = (run_dir / "report.html").read_text()  # self-contained: figures inline, provenance included
+    assert "perception.burst_p=0.5" in report and "[perception]" in report
+    assert report.count("data:image/png;base64,") >= 3 and "<video" not in report
     resolved = tomllib.loads((run_dir / "scenario.toml").read_text())
     assert resolved["perception"]["burst_p"] == 0.5 and resolved["scenario"]["seed"] == 3
     again = _sim("run", str(run_dir / "scenario.toml"), "--out", str(tmp_path / "again"), cwd=tmp_path)
@@ -52,6 +55,8 @@ def test_sweep_keys_can_be_set_and_a_shadowed_override_is_refused(tmp_path):
         ["name=constant-velocity", "name=zero-velocity"]
     assert "sweep.seeds=1" in (tmp_path / "sw" / "command.txt").read_text()
     assert (tmp_path / "sw" / "sweep.png").stat().st_size > 10_000  # a categorical grid is plotted too
+    report = (tmp_path / "sw" / "report.html").read_text()
+    assert "constant-velocity" in report and "success_rate_ci95_low" in report and "data:image/png" in report
     assert tomllib.loads((tmp_path / "sw" / "scenario.toml").read_text())["sweep"]["seeds"] == 1
     shadowed = _sim("sweep", HANDOVER, "--set", "predictor.name=kalman", "--out", str(tmp_path / "sw2"), cwd=tmp_path)
     assert shadowed.returncode == 2 and "--set predictor.name: the sweep's grid sets it" in shadowed.stderr
