@@ -1,4 +1,4 @@
-"""Command line: ``unimask-sim run | sweep | compare | bench | robot | human``.
+"""Command line: ``unimask-sim run | sweep | compare | bench | view | robot | human``.
 
 Bad arguments and bad input exit with status 2 and one line on stderr (as ``unimask``).
 """
@@ -54,6 +54,11 @@ def build_parser() -> CliParser:
     be.add_argument("--robot", default="panda", choices=("panda", "arm7"), help="with --ik: the robot")
     be.add_argument("--episodes", type=int, default=5, help="with --ik: episodes timed")
     be.add_argument("--json", type=Path, help="write the results here")
+    vi = sub.add_parser("view", help="watch a scenario live, or replay a run folder, in MuJoCo's interactive viewer")
+    vi.add_argument("target", type=Path, help="a scenario TOML file, or a run folder (it has scenario.toml)")
+    vi.add_argument("--seed", type=int, help="seed (default: the scenario's, or the run's)")
+    vi.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
+    vi.add_argument("--data-root", type=Path)
     ro = sub.add_parser("robot", help="built-in robot models")
     ro_sub = ro.add_subparsers(dest="robot_command", required=True, parser_class=CliParser)
     ex = ro_sub.add_parser("export", help="write a built-in robot as MJCF")
@@ -204,7 +209,15 @@ def _cmd_human(args) -> None:
     print(f"wrote {args.out} ({skeleton.num_joints} joints)")
 
 
-COMMANDS = {"run": _cmd_run, "sweep": _cmd_sweep, "compare": _cmd_compare, "bench": _cmd_bench, "robot": _cmd_robot,
+def _cmd_view(args) -> None:
+    from sim.viewer import view
+
+    if not 0.01 <= args.speed <= 100:
+        raise ValueError(f"--speed must be in 0.01 .. 100, got {args.speed}")
+    view(args.target, seed=args.seed, data_root=args.data_root, speed=args.speed)
+
+
+COMMANDS = {"run": _cmd_run, "view": _cmd_view, "sweep": _cmd_sweep, "compare": _cmd_compare, "bench": _cmd_bench, "robot": _cmd_robot,
             "human": _cmd_human}
 
 

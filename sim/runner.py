@@ -64,7 +64,7 @@ def run_scenario(scenario: Scenario, seed: int, out_dir: str | Path, *, video: b
         predictor_ms.append(record.percept.predictor_ms)
         if writer is not None:
             p = record.percept
-            writer.add_frame(task.data, p.now, _ahead(task, p), truth=p.truth, seen_by=p.seen_by,
+            writer.add_frame(task.data, p.now, forecast_shown(task, p), truth=p.truth, seen_by=p.seen_by,
                              caption=_caption(task, record))
         bar.update(1)
     bar.close()
@@ -92,7 +92,7 @@ def _caption(task, record) -> list[str]:
             "ghost: cyan = now, violet = forecast"]
 
 
-def _ahead(task, percept) -> np.ndarray:
+def forecast_shown(task, percept) -> np.ndarray:
     return percept.future[min(max(task.ghost_frames, 1), len(percept.future)) - 1]
 
 
