@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from unimask.cli import CliParser, run_cli, write_json_atomic
+from unimask.cliutil import CliParser, run_cli, write_json_atomic
 from unimask.config import ConfigError
 
 __all__ = ["main", "build_parser"]

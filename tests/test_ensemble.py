@@ -72,6 +72,6 @@ def test_ensemble_refuses_members_that_differ(members, tmp_path, capsys):
 
 
 def _build(paths, out):
-    from unimask.ensemble import build_ensemble
+    from unimask.checkpoints import build_ensemble
 
     return build_ensemble(paths, out, "unimask ensemble ...")

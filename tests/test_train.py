@@ -11,7 +11,14 @@ from unimask.config import ConfigError
 from unimask.model import UniMaskM
 from unimask.online import CheckpointError, load_checkpoint
 from unimask.skeleton import cmu_skeleton, h36m_skeleton
-from unimask.train import TrainingStopped, _load_initial_weights, load_train_config, to_toml, train
+from unimask.train import (
+    TrainingStopped,
+    _load_initial_weights,
+    _read_initial_weights,
+    load_train_config,
+    to_toml,
+    train,
+)
 
 TINY = Path(__file__).parent / "data" / "tiny_train.toml"
 
@@ -122,10 +129,11 @@ def test_init_takes_a_checkpoint_from_before_an_option_and_refuses_another_model
     old_config = {k: v for k, v in dataclasses.asdict(cfg.model).items() if k != "linear_skip_rank"}
     torch.save({"model": source.state_dict(), "model_config": old_config}, tmp_path / "old.pt")
     target = UniMaskM(cfg.model, h36m_skeleton())
-    _load_initial_weights(target, str(tmp_path / "old.pt"))
+    _load_initial_weights(target, *_read_initial_weights(str(tmp_path / "old.pt")))
     assert all(torch.equal(a, b) for a, b in zip(source.state_dict().values(), target.state_dict().values()))
     with pytest.raises(CheckpointError, match=r"old.pt: init checkpoint's model config differs"):
-        _load_initial_weights(UniMaskM(cfg.model.replace(linear_skip_rank=4), h36m_skeleton()), str(tmp_path / "old.pt"))
+        _load_initial_weights(UniMaskM(cfg.model.replace(linear_skip_rank=4), h36m_skeleton()),
+                              *_read_initial_weights(str(tmp_path / "old.pt")))
 
 
 @pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "configs").rglob("*.toml")),

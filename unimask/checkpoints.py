@@ -1,21 +1,44 @@
-"""The checkpoint file: its format tag, where the shipped ones are, how a name resolves, how one is written.
+"""The checkpoint file, in one place: its format, the shipped ones, how a name resolves, the atomic write,
+the guarded read, building the model it describes, and ensembles of several.
 
-Shared by training (:mod:`unimask.train` writes them), ensembles (:mod:`unimask.ensemble` combines them)
-and loading (:mod:`unimask.online` reads them), so none of those imports another for it.
+A checkpoint is a plain dict (``torch.load(..., weights_only=True)``) written by :mod:`unimask.train`: the
+weights, the model config, the skeleton, the frame ("benchmark" or "world"), rates and window sizes, the
+data it saw, the command that trained it and the code version. Every way a file can fail to be used — it
+is missing, truncated, not a checkpoint, lacks a field, or was trained for another skeleton or frame — is
+a :class:`CheckpointError` naming the file and the field.
+
+Imports run one way: training, loading (:mod:`unimask.online`), plots and the CLI import this module; it
+imports the model and :class:`unimask.ensemble.Ensemble`, which import nothing of these.
 """
 
 from __future__ import annotations
 
-import os
+import dataclasses
+from collections.abc import Iterable
 from pathlib import Path
 
 import torch
 
-__all__ = ["CHECKPOINT_FORMAT", "CheckpointError", "SHIPPED_DIR", "resolve_checkpoint", "save_checkpoint",
-           "shipped_checkpoints"]
+from unimask.config import ModelConfig
+from unimask.ensemble import Ensemble
+from unimask.fileio import atomic_write
+from unimask.model import UniMaskM
+from unimask.skeleton import Skeleton
+
+__all__ = ["CHECKPOINT_FORMAT", "CheckpointError", "SHIPPED_DIR", "MODEL_KEYS", "SHARED_KEYS", "resolve_checkpoint",
+           "save_checkpoint", "shipped_checkpoints", "read_checkpoint", "load_checkpoint", "ensemble_payload",
+           "build_ensemble"]
 
 SHIPPED_DIR = Path(__file__).resolve().parents[1] / "assets" / "checkpoints"
 CHECKPOINT_FORMAT = "unimask-checkpoint/1"
+# What building the model needs (besides "model" or "members", the weights).
+MODEL_KEYS = ("model_config", "skeleton", "frame", "fps", "t_obs", "t_pred", "window")
+# Keys that must agree between ensemble members: they fix what the model reads and returns.
+SHARED_KEYS = MODEL_KEYS
+# What resuming a run needs from its last.pt.
+RESUME_KEYS = ("model", "optimizer", "step", "best_val", "history")
+# Per-member provenance kept in an ensemble checkpoint (everything but the weights and the optimiser).
+_NOT_PROVENANCE = ("model", "optimizer", "trained", "ema", "best_val")
 
 
 class CheckpointError(ValueError):
@@ -34,12 +57,149 @@ def resolve_checkpoint(path_or_name: str | Path) -> Path:
     shipped = SHIPPED_DIR / f"{path_or_name}.pt"
     if shipped.is_file():
         return shipped
+    if path.is_dir():
+        raise CheckpointError(f"{path}: is a folder; expected a checkpoint file (e.g. {path / 'best.pt'})")
     raise FileNotFoundError(f"{path}: no such checkpoint; shipped ones: {', '.join(shipped_checkpoints()) or 'none'}")
 
 
 def save_checkpoint(path: Path, payload: dict) -> None:
-    """torch.save through a temporary file and a rename (atomic)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    """torch.save through a temporary file and a rename (atomic); the temporary file never outlives a failure."""
+    atomic_write(path, lambda tmp: torch.save(payload, tmp))
+
+
+def read_checkpoint(path_or_name: str | Path, *, require: Iterable[str] = (), device: str = "cpu",
+                    unimask_format: bool = True) -> tuple[Path, dict]:
+    """The checkpoint's dict, read with ``weights_only=True``; (resolved path, state).
+
+    Args:
+        require: keys the caller needs; a missing one is an error naming it.
+        unimask_format: the file must carry this project's format tag (False: any dict, e.g. an old file).
+
+    Raises:
+        FileNotFoundError: no such file and no such shipped name.
+        CheckpointError: truncated, garbage or foreign, or a required key missing.
+    """
+    path = resolve_checkpoint(path_or_name)
+    try:
+        state = torch.load(path, map_location=device, weights_only=True)
+    except Exception as err:  # a truncated or foreign file: say which file, not the unpickler's internals
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise CheckpointError(f"{path}: not a loadable checkpoint ({type(err).__name__}: {reason[:200]})") from None
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{path}: holds a {type(state).__name__}; expected a checkpoint dict")
+    if unimask_format and state.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a unimask checkpoint (expected format {CHECKPOINT_FORMAT!r})")
+    missing = [key for key in require if key not in state]
+    if missing:
+        raise CheckpointError(f"{path}: checkpoint lacks {', '.join(map(repr, missing))}; expected a file written "
+                              "by `unimask train` or `unimask ensemble`")
+    return path, state
+
+
+def skeleton_label(skeleton: Skeleton) -> str:
+    """E.g. "h36m-22": the tree's name and how many joints a model on it predicts."""
+    return f"{skeleton.name}-{skeleton.num_predicted}"
+
+
+def load_checkpoint(path_or_name: str | Path, *, skeleton: Skeleton | None = None, frame: str | None = None,
+                    device: str = "cpu") -> tuple[UniMaskM | Ensemble, dict]:
+    """Build the model a checkpoint describes and load its weights (an :class:`Ensemble` for a checkpoint
+    written by ``unimask ensemble``).
+
+    Args:
+        path_or_name: checkpoint file or shipped name.
+        skeleton: if given, must equal the checkpoint's skeleton (the data's).
+        frame: if given, must equal the checkpoint's frame ("benchmark" or "world").
+
+    Returns:
+        (model in eval mode, the checkpoint's metadata without the weights).
+    """
+    path, state = read_checkpoint(path_or_name, require=MODEL_KEYS, device=device)
+    if "model" not in state and "members" not in state:
+        raise CheckpointError(f"{path}: checkpoint lacks 'model' (the weights)")
+    ckpt_skeleton = _skeleton_of(path, state)
+    if skeleton is not None and (diff := ckpt_skeleton.same_as(skeleton)):
+        raise CheckpointError(f"{path}: checkpoint skeleton does not match the one in use: this checkpoint's "
+                              f"skeleton is {skeleton_label(ckpt_skeleton)}, the data's is "
+                              f"{skeleton_label(skeleton)} ({diff})")
+    if frame is not None and state["frame"] != frame:
+        raise CheckpointError(f"{path}: checkpoint was trained in the {state['frame']!r} frame, "
+                              f"but this use needs the {frame!r} frame")
+    config = _config_of(path, state)
+    weights = state["members"] if "members" in state else [state["model"]]
+    members = [UniMaskM(config, ckpt_skeleton) for _ in weights]
+    for member, member_weights in zip(members, weights):
+        try:
+            member.load_state_dict(member_weights)
+        except (RuntimeError, TypeError, AttributeError) as err:
+            first = str(err).strip().splitlines()[0][:300]
+            raise CheckpointError(f"{path}: weights do not fit the recorded model config: {first}") from None
+    model = Ensemble(members) if "members" in state else members[0]
+    model.to(device).eval()
+    meta = {k: v for k, v in state.items() if k not in ("model", "members", "optimizer")}
+    meta["path"] = str(path)
+    meta["skeleton"] = ckpt_skeleton
+    return model, meta
+
+
+def _skeleton_of(path: Path, state: dict) -> Skeleton:
+    try:
+        return Skeleton.from_dict(state["skeleton"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise CheckpointError(f"{path}: field 'skeleton' is malformed ({err}); expected Skeleton.to_dict()") from None
+
+
+def _config_of(path: Path, state: dict) -> ModelConfig:
+    """The recorded model config; a checkpoint from before an option existed has that option's default."""
+    raw = state["model_config"]
+    known = {f.name for f in dataclasses.fields(ModelConfig)}
+    if not isinstance(raw, dict) or (unknown := sorted(set(raw) - known)):
+        what = f"unknown field(s) {', '.join(unknown)}" if isinstance(raw, dict) else f"a {type(raw).__name__}"
+        raise CheckpointError(f"{path}: field 'model_config' has {what}; expected ModelConfig fields")
+    try:
+        return ModelConfig(**raw)
+    except (TypeError, ValueError) as err:
+        raise CheckpointError(f"{path}: field 'model_config' is invalid: {err}") from None
+
+
+# --- ensembles ------------------------------------------------------------------------------------------
+
+
+def ensemble_payload(paths: list[str | Path], command: str) -> dict:
+    """An ensemble checkpoint of the checkpoints at ``paths``, which must agree on ``SHARED_KEYS``.
+
+    Raises:
+        CheckpointError: fewer than two members, a member that is itself an ensemble, or a key that differs.
+    """
+    if len(paths) < 2:
+        raise CheckpointError(f"an ensemble needs at least two checkpoints, got {len(paths)}")
+    states = []
+    for name in paths:
+        path, state = read_checkpoint(name, require=(*SHARED_KEYS, "train_config_toml"))
+        if "model" not in state:
+            raise CheckpointError(f"{path}: not a single-model unimask checkpoint (an ensemble cannot be a member)")
+        states.append((path, state))
+    (first_path, first), *others = states
+    for path, state in others:
+        if key := next((k for k in SHARED_KEYS if state[k] != first[k]), None):
+            raise CheckpointError(f"{path}: {key!r} differs from {first_path}'s; members must share it")
+    return {
+        "format": CHECKPOINT_FORMAT,
+        **{key: first[key] for key in SHARED_KEYS},
+        "members": [state["model"] for _, state in states],
+        "member_info": [{"path": str(path), **{k: v for k, v in state.items() if k not in _NOT_PROVENANCE}}
+                        for path, state in states],
+        "train_command": command,
+        "train_config_toml": first["train_config_toml"],
+        "data": first.get("data", {}),
+        "code_version": first.get("code_version", ""),
+        "hardware": "; ".join(sorted({str(state.get("hardware", "")) for _, state in states})),
+        "step": max(int(state.get("step", 0)) for _, state in states),
+    }
+
+
+def build_ensemble(paths: list[str | Path], out: str | Path, command: str) -> Path:
+    """Write the ensemble of ``paths`` to ``out`` (atomically); returns ``out``."""
+    out = Path(out)
+    save_checkpoint(out, ensemble_payload(paths, command))
+    return out

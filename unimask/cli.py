@@ -5,34 +5,23 @@ Bad arguments, unknown subcommands and bad input files exit with status 2 and on
 
 from __future__ import annotations
 
-import argparse
 import json
 import shlex
 import sys
-import warnings
 from pathlib import Path
 
+from unimask.cliutil import (
+    CliParser,
+    UsageError,
+    check_output_file,
+    float_option,
+    int_option,
+    run_cli,
+    write_json_atomic,
+)
+
+# The shared helpers are re-exported: ``from unimask.cli import CliParser`` keeps working.
 __all__ = ["main", "build_parser", "UsageError", "CliParser", "write_json_atomic", "run_cli"]
-
-
-class UsageError(Exception):
-    """Bad input the user can fix; printed as one line, exit status 2."""
-
-
-class CliParser(argparse.ArgumentParser):
-    """argparse that reports errors in one line (no usage dump) and exits with status 2."""
-
-    def error(self, message: str):  # noqa: D401 - argparse API
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def write_json_atomic(path: str | Path, data: dict) -> None:
-    """Write JSON through a temporary file and a rename, so a reader never sees half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    tmp.replace(path)
 
 
 def build_parser() -> CliParser:
@@ -48,11 +37,11 @@ def build_parser() -> CliParser:
                     help="baseline(s) to score (repeatable; default zero-velocity and constant-velocity)")
     ev.add_argument("--checkpoint", type=Path, help="a trained model, or the name of a shipped one")
     ev.add_argument("--task", choices=("forecast", "occluded", "completion", "inbetween"), default="forecast")
-    ev.add_argument("--occlusion", type=float, default=0.2, help="joint dropout probability (task occluded)")
-    ev.add_argument("--completion", type=float, default=0.1, help="fraction of future patches visible")
-    ev.add_argument("--transition", type=int, default=15, help="inbetween transition length [frames]")
-    ev.add_argument("--joints", type=int, help="scored joints: 32 or 22 (h36m), 38 or 25 (cmu)")
-    ev.add_argument("--seed", type=int, default=0, help="seed of the occlusion/completion masks")
+    ev.add_argument("--occlusion", type=float_option(0.0, 1.0), default=0.2, help="joint dropout probability (task occluded)")
+    ev.add_argument("--completion", type=float_option(0.0, 1.0), default=0.1, help="fraction of future patches visible")
+    ev.add_argument("--transition", type=int_option(1, 1000), default=15, help="inbetween transition length [frames]")
+    ev.add_argument("--joints", type=int_option(1), help="scored joints: 32 or 22 (h36m), 38 or 25 (cmu)")
+    ev.add_argument("--seed", type=int_option(0), default=0, help="seed of the occlusion/completion masks")
     ev.add_argument("--frame", choices=("benchmark", "world"), default="benchmark",
                     help="benchmark: root zeroed (the published tables); world: root motion kept (the testbed)")
     ev.add_argument("--json", type=Path, help="write the results here")
@@ -64,8 +53,8 @@ def build_parser() -> CliParser:
     tr.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     tr.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
     tr.add_argument("--root", type=Path, help="dataset folder (overrides the config's data.root)")
-    tr.add_argument("--steps", type=int, help="override the number of optimisation steps")
-    tr.add_argument("--until", type=int, help="stop after this step (resume later with --resume)")
+    tr.add_argument("--steps", type=int_option(1), help="override the number of optimisation steps")
+    tr.add_argument("--until", type=int_option(1), help="stop after this step (resume later with --resume)")
 
     en = sub.add_parser("ensemble", help="combine checkpoints of one architecture into one that averages them")
     en.add_argument("checkpoints", nargs="+", help="two or more checkpoint files (e.g. runs/NAME/best.pt)")
@@ -81,17 +70,18 @@ def build_parser() -> CliParser:
     be.add_argument("--presets", nargs="+", default=["tiny", "light", "base"])
     be.add_argument("--checkpoints", nargs="+", default=[],
                     help="also time these checkpoints (files or shipped names, e.g. h36m-forecast)")
-    be.add_argument("--repeats", type=int, default=50)
+    be.add_argument("--repeats", type=int_option(1), default=50)
     be.add_argument("--json", type=Path, help="write the results here")
     return parser
 
 
 def _cmd_eval(args) -> None:
     from unimask.baselines import make_baseline
-    from unimask.evaluate import EvalSpec, evaluate, format_table, load_test_sequences
+    from unimask.evaluate import EvalSpec, dataset_skeleton, evaluate, format_table, load_test_sequences
 
     if args.dataset in ("h36m", "cmu") and args.root is None:
         raise UsageError(f"--dataset {args.dataset} needs --root DIR (the exp-map release folder)")
+    check_output_file(args.json, "--json")
     names = args.predictor or ["zero-velocity", "constant-velocity"]
     if args.task == "inbetween" and not args.predictor:
         names = ["zero-velocity", "interpolation"]
@@ -100,7 +90,7 @@ def _cmd_eval(args) -> None:
     if args.checkpoint is not None:
         from unimask.online import load_predictor
 
-        model_predictor = load_predictor(args.checkpoint, frame=args.frame)
+        model_predictor = load_predictor(args.checkpoint, frame=args.frame, skeleton=dataset_skeleton(args.dataset))
         predictors["model"] = model_predictor
         checkpoint_name = model_predictor.checkpoint_name
         t_obs, t_pred = int(model_predictor.meta["t_obs"]), int(model_predictor.meta["t_pred"])
@@ -119,13 +109,13 @@ def _cmd_eval(args) -> None:
 
 def _cmd_train(args) -> None:
     from unimask.train import train_from_cli
-
     train_from_cli(args)
 
 
 def _cmd_bench(args) -> None:
     from unimask import bench
 
+    check_output_file(args.json, "--json")
     result = bench.bench_data(args.root) if args.what == "data" else bench.bench_models(
         args.presets, args.repeats, checkpoints=args.checkpoints)
     print(json.dumps(result, indent=2))
@@ -134,8 +124,9 @@ def _cmd_bench(args) -> None:
 
 
 def _cmd_ensemble(args) -> None:
-    from unimask.ensemble import build_ensemble
+    from unimask.checkpoints import build_ensemble
 
+    check_output_file(args.out, "--out")
     command = shlex.join(["unimask", "ensemble", *args.checkpoints, "--out", str(args.out)])
     print(f"wrote {build_ensemble(args.checkpoints, args.out, command)}")
 
@@ -143,35 +134,12 @@ def _cmd_ensemble(args) -> None:
 def _cmd_curves(args) -> None:
     from unimask.plots import plot_training_curves
 
+    check_output_file(args.out, "--out")
     print(f"wrote {plot_training_curves(args.checkpoint, args.out)}")
 
 
 COMMANDS = {"eval": _cmd_eval, "train": _cmd_train, "ensemble": _cmd_ensemble, "bench": _cmd_bench,
             "curves": _cmd_curves}
-
-
-def run_cli(prog: str, commands: dict, parser: argparse.ArgumentParser, argv: list[str] | None) -> int:
-    """Parse, dispatch, and turn the user's errors into one line and exit status 2."""
-    from unimask.config import ConfigError
-    from unimask.data.expmap import DataError
-
-    args = parser.parse_args(argv)
-    warnings.formatwarning = lambda message, category, *a, **k: f"warning: {message}\n"
-    try:
-        commands[args.command](args)
-    except (UsageError, DataError, ConfigError, FileNotFoundError, ValueError, KeyError) as exc:
-        text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"{prog}: error: {text}", file=sys.stderr)
-        return 2
-    except RuntimeError as exc:  # e.g. training stopped on a non-finite loss: a message, not a traceback
-        if type(exc).__name__ != "TrainingStopped":
-            raise
-        print(f"{prog}: stopped: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return 130
-    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

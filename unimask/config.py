@@ -8,6 +8,7 @@ and every mistake — an unknown key, a wrong type, a value a ``__post_init__`` 
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 import types
 import typing
@@ -16,9 +17,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, TypeVar, Union
 
+from .fileio import TextFileError, read_text
 from .skeleton import PARTITIONS
 
-__all__ = ["ConfigError", "ModelConfig", "PRESETS", "preset", "load_dataclass", "load_toml"]
+__all__ = ["ConfigError", "ModelConfig", "PRESETS", "preset", "load_dataclass", "load_toml", "check_range"]
 
 T = TypeVar("T")
 TEMPORAL_MLP_INPUTS = ("delta", "motion")
@@ -27,6 +29,21 @@ TEMPORAL_MLP_SPATIAL = ("none", "shared", "per_frame")
 
 class ConfigError(ValueError):
     """A configuration that cannot be used; the message names the source file and the key."""
+
+
+def check_range(name: str, value: float, low: float | None = None, high: float | None = None, unit: str = ""):
+    """``value`` if it is a finite number in ``low .. high`` (an end that is None is open); else a ValueError
+    "<name> must be ..., got <value>". The one range check of CLI options and config values: NaN and
+    infinities never pass (a NaN compares false with every bound, so ``x < low`` alone would let it through).
+    """
+    unit = f" {unit}" if unit else ""
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if (low is not None and value < low) or (high is not None and value > high):
+        bounds = f"in {low} .. {high}" if low is not None and high is not None else \
+            (f">= {low}" if low is not None else f"<= {high}")
+        raise ValueError(f"{name} must be {bounds}{unit}, got {value}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -173,14 +190,15 @@ def _tomllib():
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file."""
+    """Read a TOML file (UTF-8); a file that is not UTF-8 or not TOML is a ConfigError naming file and line."""
     tomllib = _tomllib()
     path = Path(path)
     try:
-        with path.open("rb") as f:
-            return tomllib.load(f)
+        return tomllib.loads(read_text(path, "TOML file"))
+    except TextFileError as err:
+        raise ConfigError(str(err)) from None
     except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: invalid TOML: {err}") from err
+        raise ConfigError(f"{path}: invalid TOML: {err}") from None
 
 
 def parse_toml_value(text: str) -> Any:
@@ -270,6 +288,8 @@ def _coerce(value: Any, tp: Any, key: str, source: str) -> Any:
 
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if tp is Any:
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{source}: key {key!r} must be finite, got {value!r}")
         return value
     if tp is bool:
         if isinstance(value, bool):
@@ -281,6 +301,8 @@ def _coerce(value: Any, tp: Any, key: str, source: str) -> Any:
         raise wrong()
     if tp is float:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not math.isfinite(value):  # TOML has nan and inf; no setting means either
+                raise ConfigError(f"{source}: key {key!r} must be a finite float, got {value!r}")
             return float(value)
         raise wrong()
     if tp is str:

@@ -1,13 +1,12 @@
-"""Loading trained checkpoints, and predictors built on them.
+"""Predictors built on trained checkpoints, and the streaming predictor of the testbed.
 
-A checkpoint is a plain dict (``torch.load(..., weights_only=True)``) written by :mod:`unimask.train`: the
-weights, the model config, the skeleton, the frame ("benchmark" or "world"), rates and window sizes, the
-data it saw, the command that trained it and the code version. Using it where any of these differ is an
-error that says what differs.
+Reading a checkpoint and building its model is :func:`unimask.checkpoints.load_checkpoint` (re-exported here);
+using it where its skeleton, frame or window differ is an error that says what differs.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import NamedTuple
@@ -16,55 +15,12 @@ import numpy as np
 import torch
 
 from unimask.baselines import Predictor
-from unimask.checkpoints import CHECKPOINT_FORMAT, SHIPPED_DIR, CheckpointError, resolve_checkpoint, shipped_checkpoints
-from unimask.config import ModelConfig
-from unimask.ensemble import Ensemble
+from unimask.checkpoints import SHIPPED_DIR, CheckpointError, load_checkpoint, resolve_checkpoint, shipped_checkpoints
 from unimask.model import UniMaskM
 from unimask.skeleton import Skeleton
 
 __all__ = ["CheckpointError", "SHIPPED_DIR", "shipped_checkpoints", "resolve_checkpoint", "load_checkpoint",
            "ModelPredictor", "load_predictor", "Prediction", "StreamingPredictor"]
-
-def load_checkpoint(path_or_name: str | Path, *, skeleton: Skeleton | None = None, frame: str | None = None,
-                    device: str = "cpu") -> tuple[UniMaskM | Ensemble, dict]:
-    """Build the model a checkpoint describes and load its weights (an :class:`Ensemble` for a checkpoint
-    written by ``unimask ensemble``).
-
-    Args:
-        path_or_name: checkpoint file or shipped name.
-        skeleton: if given, must equal the checkpoint's skeleton.
-        frame: if given, must equal the checkpoint's frame ("benchmark" or "world").
-
-    Returns:
-        (model in eval mode, the checkpoint's metadata without the weights).
-    """
-    path = resolve_checkpoint(path_or_name)
-    try:
-        state = torch.load(path, map_location=device, weights_only=True)
-    except Exception as err:  # a truncated or foreign file: say which file
-        raise CheckpointError(f"{path}: not a loadable checkpoint ({type(err).__name__}: {err})") from None
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: not a unimask checkpoint (expected format {CHECKPOINT_FORMAT!r})")
-    ckpt_skeleton = Skeleton.from_dict(state["skeleton"])
-    if skeleton is not None and (diff := ckpt_skeleton.same_as(skeleton)):
-        raise CheckpointError(f"{path}: checkpoint skeleton does not match the one in use: {diff}")
-    if frame is not None and state["frame"] != frame:
-        raise CheckpointError(f"{path}: checkpoint was trained in the {state['frame']!r} frame, "
-                              f"but this use needs the {frame!r} frame")
-    config = ModelConfig(**state["model_config"])
-    weights = state["members"] if "members" in state else [state["model"]]
-    members = [UniMaskM(config, ckpt_skeleton) for _ in weights]
-    for member, member_weights in zip(members, weights):
-        try:
-            member.load_state_dict(member_weights)
-        except RuntimeError as err:
-            raise CheckpointError(f"{path}: weights do not fit the recorded model config: {err}") from None
-    model = Ensemble(members) if "members" in state else members[0]
-    model.to(device).eval()
-    meta = {k: v for k, v in state.items() if k not in ("model", "members", "optimizer")}
-    meta["path"] = str(path)
-    meta["skeleton"] = ckpt_skeleton
-    return model, meta
 
 
 class ModelPredictor:
@@ -169,12 +125,23 @@ class StreamingPredictor:
 
     def observe(self, positions: np.ndarray, mask: np.ndarray, t: float) -> None:
         """Add one frame: positions (J, 3) [m] (hidden entries may hold anything, even NaN), mask (J,)
-        True = visible, t [s] (must increase)."""
-        positions = np.asarray(positions, dtype=np.float64)
-        mask = np.asarray(mask, dtype=bool)
+        True = visible, t [s] (finite, must increase).
+
+        Raises:
+            ValueError: wrong shapes, values that are not numbers, or a time that is not finite or does not
+                increase; the predictor's state is then unchanged.
+        """
+        try:
+            positions = np.asarray(positions, dtype=np.float64)
+            mask = np.asarray(mask, dtype=bool)
+            t = float(t)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"observe: positions, mask and t must be numbers ({err})") from None
         if positions.shape != (self.num_joints, 3) or mask.shape != (self.num_joints,):
             raise ValueError(f"observe: expected positions ({self.num_joints}, 3) and mask ({self.num_joints},), "
                              f"got {positions.shape} and {mask.shape}")
+        if not math.isfinite(t):  # NaN would compare false with every later time and end the order check
+            raise ValueError(f"observe: time {t} s is not finite; expected a finite time [s]")
         if t <= self._last_t:
             raise ValueError(f"observe: time {t} s does not increase (last {self._last_t} s)")
         mask = mask & np.isfinite(positions).all(-1)  # a NaN reading is a hidden joint

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import torch
+from unimask.checkpoints import CheckpointError, read_checkpoint
+from unimask.fileio import atomic_write
 
 __all__ = ["plot_training_curves"]
+
+_HISTORY_KEYS = {"step", "loss_mm", "val_step", "val_mpjpe_mm"}
 
 
 def plot_training_curves(checkpoint: str | Path, out_png: str | Path) -> Path:
@@ -17,12 +20,13 @@ def plot_training_curves(checkpoint: str | Path, out_png: str | Path) -> Path:
     import matplotlib.pyplot as plt
 
     from unimask.metrics import HORIZONS_MS
-    from unimask.online import resolve_checkpoint
 
-    path = resolve_checkpoint(checkpoint)
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    path, state = read_checkpoint(checkpoint)
     # An ensemble: each member's run, member 0 solid, member 1 dashed, ...
-    histories = [m["history"] for m in state["member_info"]] if "member_info" in state else [state["history"]]
+    histories = [m.get("history") for m in state["member_info"]] if "member_info" in state else [state.get("history")]
+    if not all(isinstance(h, dict) and _HISTORY_KEYS <= set(h) for h in histories):
+        raise CheckpointError(f"{path}: checkpoint lacks a training 'history' with {', '.join(sorted(_HISTORY_KEYS))}; "
+                              "expected a file written by `unimask train`")
     fig, (ax_loss, ax_val) = plt.subplots(1, 2, figsize=(10, 3.8))
     for member, (history, style) in enumerate(zip(histories, ("-", "--", ":", "-."))):
         tag = f" (member {member})" if len(histories) > 1 else ""
@@ -38,10 +42,7 @@ def plot_training_curves(checkpoint: str | Path, out_png: str | Path) -> Path:
     ax_val.legend(fontsize=7, ncol=2)
     fig.suptitle(f"{path.parent.name}/{path.stem}")
     fig.tight_layout()
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+    try:
+        return atomic_write(out_png, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+    finally:
+        plt.close(fig)

@@ -6,11 +6,14 @@ so a resumed run continues exactly as an uninterrupted one would, and CPU runs r
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
+import signal
 import subprocess
 import sys
+import threading
 import time
 from contextlib import nullcontext
 from dataclasses import dataclass, field
@@ -22,8 +25,9 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from unimask import __version__
-from unimask.checkpoints import CHECKPOINT_FORMAT, CheckpointError, resolve_checkpoint, save_checkpoint
-from unimask.config import PRESETS, ConfigError, ModelConfig, load_dataclass, load_toml
+from unimask.checkpoints import CHECKPOINT_FORMAT, RESUME_KEYS, CheckpointError, read_checkpoint, save_checkpoint
+from unimask.cliutil import check_output_dir
+from unimask.config import PRESETS, ConfigError, ModelConfig, check_range, load_dataclass, load_toml
 from unimask.data import h36m
 from unimask.data.windows import WindowSource, h36m_test_starts
 from unimask.masks import ReadingErrors, TrainingMaskConfig, corrupt_readings, forecast_mask, sample_training_mask
@@ -31,8 +35,8 @@ from unimask.metrics import HORIZONS_MS, horizon_frames, mpjpe_at
 from unimask.model import UniMaskM
 from unimask.skeleton import Skeleton, h36m_skeleton
 
-__all__ = ["DataConfig", "OptimConfig", "TrainConfig", "TrainingStopped", "load_train_config", "train",
-           "train_from_cli", "save_checkpoint", "to_toml"]
+__all__ = ["DataConfig", "OptimConfig", "TrainConfig", "TrainingStopped", "TrainingInterrupted",
+           "load_train_config", "train", "train_from_cli", "save_checkpoint", "to_toml"]
 
 DATASETS = ("h36m", "synthetic")
 FRAMES = ("benchmark", "world")
@@ -40,6 +44,10 @@ FRAMES = ("benchmark", "world")
 
 class TrainingStopped(RuntimeError):
     """Training cannot go on (e.g. a non-finite loss); the message says where and why."""
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived; the step in progress was finished and saved to last.pt."""
 
 
 @dataclass(frozen=True)
@@ -119,7 +127,11 @@ class OptimConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """A training run. ``preset`` names the model; ``[model]`` overrides its fields."""
+    """A training run. ``preset`` names the model; ``[model]`` overrides its fields.
+
+    ``val_every`` steps: validate, keep best.pt, save last.pt. ``checkpoint_every_s`` [s]: also save last.pt
+    when that much wall time has passed since the last save, so a killed run loses at most that much
+    (SIGINT and SIGTERM lose nothing: the step in progress is finished and saved)."""
 
     name: str = "run"
     preset: str = "tiny"
@@ -128,11 +140,18 @@ class TrainConfig:
     init: str = ""  # checkpoint (file or shipped name) whose weights start the run (fine-tuning)
     val_every: int = 500
     log_every: int = 50
+    checkpoint_every_s: float = 300.0
     model: ModelConfig = field(default_factory=lambda: PRESETS["tiny"])
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     masks: TrainingMaskConfig = field(default_factory=TrainingMaskConfig)
     readings: ReadingErrors = field(default_factory=ReadingErrors)
+
+    def __post_init__(self) -> None:
+        check_range("seed", self.seed, 0)
+        check_range("val_every", self.val_every, 1)
+        check_range("log_every", self.log_every, 1)
+        check_range("checkpoint_every_s", self.checkpoint_every_s, 0.001, unit="[s]")
 
     @property
     def window(self) -> int:
@@ -150,9 +169,13 @@ def load_train_config(path: str | Path) -> TrainConfig:
         raise ConfigError(f"{path}: no such config file")
     raw = dict(load_toml(path))
     preset_name = raw.get("preset", "tiny")
-    if preset_name not in PRESETS:
-        raise ConfigError(f"{path}: unknown preset {preset_name!r}; presets: {', '.join(PRESETS)}")
-    model_table = {**dataclasses.asdict(PRESETS[preset_name]), **raw.pop("model", {})}
+    if not isinstance(preset_name, str) or preset_name not in PRESETS:
+        raise ConfigError(f"{path}: key 'preset' must be one of {', '.join(map(repr, PRESETS))}, got {preset_name!r}")
+    overrides = raw.pop("model", {})
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"{path}: key 'model' must be a table ([model] with ModelConfig fields), got "
+                          f"{type(overrides).__name__} {overrides!r}")
+    model_table = {**dataclasses.asdict(PRESETS[preset_name]), **overrides}
     cfg = load_dataclass(TrainConfig, raw, str(path))
     model = load_dataclass(ModelConfig, model_table, str(path), prefix="model")
     cfg = dataclasses.replace(cfg, model=model)
@@ -359,25 +382,23 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
         torch.cuda.set_device(device)
     skeleton = h36m_skeleton(22)
     out = cfg.out_dir
+    # Checkpoints are read before the data, so a bad file fails in a second, not after the loading.
+    init_state = _read_initial_weights(cfg.init) if cfg.init else None
+    state = read_checkpoint(out / "last.pt", require=RESUME_KEYS, device=device) if resume else None
     sources = load_sources(cfg, skeleton)
     val = validation_windows(cfg, skeleton)
     torch.manual_seed(cfg.seed)
     model = UniMaskM(cfg.model, skeleton)
-    if cfg.init:
-        _load_initial_weights(model, cfg.init)
+    if init_state is not None:
+        _load_initial_weights(model, *init_state)
     model.set_normalisation(*normalisation_stats(sources, cfg, skeleton))  # of this run's data and frame
     model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     ema = _moving_average(model, cfg.optim.ema_decay)
     history: dict[str, list] = {"step": [], "loss_mm": [], "lr": [], "val_step": [], "val_mpjpe_mm": []}
     start, best = 0, float("inf")
-    if resume:
-        state = torch.load(out / "last.pt", map_location=device, weights_only=True)
-        model.load_state_dict(state.get("trained", state["model"]))
-        opt.load_state_dict(state["optimizer"])
-        start, best, history = state["step"], state["best_val"], state["history"]
-        if ema is not None:
-            ema.load_state_dict(state["ema"])
+    if state is not None:
+        start, best, history = _resume(model, opt, ema, *state)
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if "cuda" in device else None)
@@ -393,60 +414,119 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
         (out / "config.toml").write_text(to_toml(cfg))
     autocast = (torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16) if precision == "bf16"
                 else nullcontext())
-    stop = cfg.optim.steps if until is None else min(until, cfg.optim.steps)
-    bar = tqdm(range(start, stop), initial=start, total=cfg.optim.steps, disable=not progress or rank,
+    stop_at = cfg.optim.steps if until is None else min(until, cfg.optim.steps)
+    bar = tqdm(range(start, stop_at), initial=start, total=cfg.optim.steps, disable=not progress or rank,
                dynamic_ncols=True, unit="step")
     t_start, windows_done = time.perf_counter(), 0
-    for step in bar:
-        lr = cfg.optim.lr * _lr_factor(step, cfg.optim)
-        for group in opt.param_groups:
-            group["lr"] = lr
-        x, visible = sample_batch(cfg, sources, skeleton, step, rank, per_rank)
-        readings = corrupt_readings(x, cfg.readings, _step_generator(cfg.seed + 1, step, rank))
-        torch.manual_seed(cfg.seed * 7919 + step * 31 + rank)  # dropout, reproducible on resume
-        x, readings, visible = x.to(device), readings.to(device), visible.to(device)
-        with autocast:
-            pred = net(readings, visible)  # through the DDP wrapper, so gradients are all-reduced
-        loss = UniMaskM.loss(pred.float(), x, visible, cfg.optim.loss_on, cfg.optim.velocity_weight,
-                             cfg.optim.horizon_power)
-        if not math.isfinite(loss.item()):
-            raise TrainingStopped(f"non-finite loss ({loss.item()}) at step {step}; lower optim.lr or check the data")
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
-        opt.step()
-        if ema is not None:
-            ema.update_parameters(model)
-        windows_done += per_rank * world
-        if step % cfg.log_every == 0 or step == cfg.optim.steps - 1:
-            history["step"].append(step)
-            history["loss_mm"].append(loss.item() * 1000.0)
-            history["lr"].append(lr)
-            rate = windows_done / max(time.perf_counter() - t_start, 1e-9)
-            bar.set_postfix(loss_mm=f"{loss.item() * 1000:.1f}", lr=f"{lr:.2e}", win_s=f"{rate:.0f}")
-        last_step = step == stop - 1
-        if rank == 0 and ((step + 1) % cfg.val_every == 0 or last_step):
-            scored = model if ema is None else ema.module  # the weights that are saved
-            errors = validate(scored, val.to(device), cfg.masks.t_obs, cfg.data.t_pred)
-            score = float(errors.mean())
-            history["val_step"].append(step + 1)
-            history["val_mpjpe_mm"].append(errors.round(2).tolist())
-            meta = {"data": data_desc, "train_command": command, "step": step + 1, "val_mpjpe_mm": errors.tolist(),
-                    "hardware": _hardware(device, world), "history": history}
-            if score < best:
-                best = score
-                save_checkpoint(out / "best.pt", checkpoint_payload(scored, cfg, skeleton, meta))
-            resume_state = {"optimizer": opt.state_dict(), "best_val": best}
-            if ema is not None:  # "model" holds the average; resuming needs the trained weights too
-                resume_state.update(ema=ema.state_dict(), trained=model.state_dict())
-            save_checkpoint(out / "last.pt", {**checkpoint_payload(scored, cfg, skeleton, meta), **resume_state})
-            bar.write(f"step {step + 1}: val MPJPE [mm] {np.round(errors, 1).tolist()} (best mean {best:.1f})")
-        if world > 1:
-            dist.barrier()
+    meta = {"data": data_desc, "train_command": command, "step": start, "hardware": _hardware(device, world),
+            "history": history}
+    last_saved = time.monotonic()
+
+    def save_last(scored, step_done: int) -> None:
+        nonlocal last_saved
+        resume_state = {"optimizer": opt.state_dict(), "best_val": best}
+        if ema is not None:  # "model" holds the average; resuming needs the trained weights too
+            resume_state.update(ema=ema.state_dict(), trained=model.state_dict())
+        payload = checkpoint_payload(scored, cfg, skeleton, {**meta, "step": step_done})
+        save_checkpoint(out / "last.pt", {**payload, **resume_state})
+        last_saved = time.monotonic()
+
+    scored = model if ema is None else ema.module  # the weights that are saved
+    with _stop_on_signals() as stop:
+        for step in bar:
+            lr = cfg.optim.lr * _lr_factor(step, cfg.optim)
+            loss = _optimise(cfg, net, model, opt, ema, sample_batch(cfg, sources, skeleton, step, rank, per_rank),
+                             step, rank, lr, device, autocast)
+            windows_done += per_rank * world
+            if step % cfg.log_every == 0 or step == cfg.optim.steps - 1:
+                history["step"].append(step)
+                history["loss_mm"].append(loss * 1000.0)
+                history["lr"].append(lr)
+                rate = windows_done / max(time.perf_counter() - t_start, 1e-9)
+                bar.set_postfix(loss_mm=f"{loss * 1000:.1f}", lr=f"{lr:.2e}", win_s=f"{rate:.0f}")
+            if rank == 0 and ((step + 1) % cfg.val_every == 0 or step == stop_at - 1):
+                errors = validate(scored, val.to(device), cfg.masks.t_obs, cfg.data.t_pred)
+                score = float(errors.mean())
+                history["val_step"].append(step + 1)
+                history["val_mpjpe_mm"].append(errors.round(2).tolist())
+                meta.update(step=step + 1, val_mpjpe_mm=errors.tolist())
+                if score < best:
+                    best = score
+                    save_checkpoint(out / "best.pt", checkpoint_payload(scored, cfg, skeleton, meta))
+                save_last(scored, step + 1)
+                bar.write(f"step {step + 1}: val MPJPE [mm] {np.round(errors, 1).tolist()} (best mean {best:.1f})")
+            elif rank == 0 and (stop["signal"] or time.monotonic() - last_saved >= cfg.checkpoint_every_s):
+                save_last(scored, step + 1)
+            if stop["signal"]:
+                name = signal.Signals(stop["signal"]).name
+                raise TrainingInterrupted(f"{name} after step {step + 1}: saved {out / 'last.pt'}; continue with "
+                                          "--resume")
+            if world > 1:
+                dist.barrier()
     wall = time.perf_counter() - t_start
     if world > 1:
         dist.destroy_process_group()
-    return {"best_val_mean_mm": best, "history": history, "wall_s": wall, "out": str(out)}
+    return {"best_val_mean_mm": best, "history": history, "wall_s": wall, "out": str(out), "rank": rank}
+
+
+def _optimise(cfg: TrainConfig, net, model: UniMaskM, opt, ema, batch, step: int, rank: int, lr: float,
+              device: str, autocast) -> float:
+    """One optimisation step on ``batch`` (windows, visible); returns the loss [m]."""
+    x, visible = batch
+    for group in opt.param_groups:
+        group["lr"] = lr
+    readings = corrupt_readings(x, cfg.readings, _step_generator(cfg.seed + 1, step, rank))
+    torch.manual_seed(cfg.seed * 7919 + step * 31 + rank)  # dropout, reproducible on resume
+    x, readings, visible = x.to(device), readings.to(device), visible.to(device)
+    with autocast:
+        pred = net(readings, visible)  # through the DDP wrapper, so gradients are all-reduced
+    loss = UniMaskM.loss(pred.float(), x, visible, cfg.optim.loss_on, cfg.optim.velocity_weight,
+                         cfg.optim.horizon_power)
+    if not math.isfinite(loss.item()):
+        raise TrainingStopped(f"non-finite loss ({loss.item()}) at step {step}; lower optim.lr or check the data")
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
+    opt.step()
+    if ema is not None:
+        ema.update_parameters(model)
+    return loss.item()
+
+
+@contextlib.contextmanager
+def _stop_on_signals():
+    """While inside: SIGINT and SIGTERM set ``stop["signal"]`` instead of killing the process, so the loop
+    can finish its step, save last.pt and stop (the main thread only; elsewhere signals are left alone)."""
+    stop = {"signal": 0}
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    for sig in previous:
+        signal.signal(sig, lambda signum, frame: stop.update(signal=signum))
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _resume(model: UniMaskM, opt, ema, path: Path, state: dict) -> tuple[int, float, dict]:
+    """Load a last.pt's weights and optimiser state; (steps done, best validation score, history)."""
+    try:
+        model.load_state_dict(state.get("trained", state["model"]))
+        opt.load_state_dict(state["optimizer"])
+        if ema is not None:
+            if "ema" not in state:
+                raise CheckpointError(f"{path}: checkpoint lacks 'ema', which optim.ema_decay > 0 needs")
+            ema.load_state_dict(state["ema"])
+    except (RuntimeError, ValueError, KeyError, TypeError) as err:
+        if isinstance(err, CheckpointError):
+            raise
+        first = str(err).strip().splitlines()[0][:300] if str(err).strip() else type(err).__name__
+        raise CheckpointError(f"{path}: cannot resume this run from it (its model or optimiser differs from the "
+                              f"config's): {first}") from None
+    return int(state["step"]), float(state["best_val"]), state["history"]
 
 
 def _moving_average(model: UniMaskM, decay: float) -> torch.optim.swa_utils.AveragedModel | None:
@@ -458,17 +538,24 @@ def _moving_average(model: UniMaskM, decay: float) -> torch.optim.swa_utils.Aver
     return swa.AveragedModel(model, multi_avg_fn=swa.get_ema_multi_avg_fn(decay), use_buffers=True)
 
 
-def _load_initial_weights(model: UniMaskM, init: str) -> None:
+def _read_initial_weights(init: str) -> tuple[Path, dict]:
+    """The init checkpoint (a file of this project, or an older one with just the weights and config)."""
+    return read_checkpoint(init, require=("model",), unimask_format=False)
+
+
+def _load_initial_weights(model: UniMaskM, path: Path, state: dict) -> None:
     """Start from a checkpoint's weights; its model config must equal this run's."""
-    path = resolve_checkpoint(init)
-    state = torch.load(path, map_location="cpu", weights_only=True)
     try:  # a checkpoint from before an option existed has that option's default
         same = ModelConfig(**state.get("model_config", {})) == model.config
     except (TypeError, ValueError):
         same = False
     if not same:
         raise CheckpointError(f"{path}: init checkpoint's model config differs from this run's [model]")
-    model.load_state_dict(state["model"])
+    try:
+        model.load_state_dict(state["model"])
+    except (RuntimeError, TypeError, AttributeError) as err:
+        raise CheckpointError(f"{path}: init weights do not fit the model config: "
+                              f"{str(err).strip().splitlines()[0][:300]}") from None
 
 
 def _hardware(device: str, world: int) -> str:
@@ -491,10 +578,12 @@ def train_from_cli(args) -> None:
         os.environ["UNIMASK_DEVICE"] = "cuda"
         if not torch.cuda.is_available():
             raise ValueError("--device cuda: no CUDA device is available")
+    check_output_dir(cfg.out_dir, "--out" if args.out is not None else f"{args.config}: out")
     if args.resume and not (cfg.out_dir / "last.pt").is_file():
         raise FileNotFoundError(f"--resume: {cfg.out_dir / 'last.pt'} does not exist")
     command = "unimask " + " ".join(sys.argv[1:]) if sys.argv and "unimask" in sys.argv[0] else ""
     summary = train(cfg, device=args.device, precision=args.precision, resume=args.resume, command=command,
                     until=args.until)
-    print(f"best validation MPJPE (mean over horizons): {summary['best_val_mean_mm']:.1f} mm; "
-          f"checkpoints in {summary['out']}")
+    if summary["rank"] == 0:  # only rank 0 validates; the others know no score
+        print(f"best validation MPJPE (mean over horizons): {summary['best_val_mean_mm']:.1f} mm; "
+              f"checkpoints in {summary['out']}")
