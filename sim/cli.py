@@ -11,8 +11,15 @@ import sys
 import time
 from pathlib import Path
 
-from unimask.cliutil import CliParser, run_cli, write_json_atomic
-from unimask.config import ConfigError
+from unimask.cliutil import (
+    CliParser,
+    UsageError,
+    check_output_dir,
+    check_output_file,
+    int_option,
+    run_cli,
+    write_json_atomic,
+)
 
 __all__ = ["main", "build_parser"]
 
@@ -23,7 +30,7 @@ def build_parser() -> CliParser:
     ru = sub.add_parser("run", help="run one scenario headless: metrics.json, steps.csv, plots (and a video)")
     ru.add_argument("scenario", type=Path, help="scenario TOML file (see scenarios/ and docs/scenarios.md)")
     ru.add_argument("--out", type=Path, help="output folder (default: runs/<scenario name>/seed_<N>)")
-    ru.add_argument("--seed", type=int, help="seed (default: the scenario's)")
+    ru.add_argument("--seed", type=int_option(0), help="seed (default: the scenario's)")
     ru.add_argument("--video", action="store_true", help="also write video.mp4 (MuJoCo offscreen, EGL or OSMesa)")
     ru.add_argument("--data-root", type=Path, help="dataset folder for scenarios that replay recorded motion")
     ru.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
@@ -31,11 +38,11 @@ def build_parser() -> CliParser:
     sw = sub.add_parser("sweep", help="run a scenario's [sweep] grid × seeds in parallel, resumable, aggregated")
     sw.add_argument("scenario", type=Path)
     sw.add_argument("--out", type=Path, help="output folder (default: runs/<scenario name>-sweep)")
-    sw.add_argument("--workers", type=int, default=1, help="parallel processes (or Ray workers)")
+    sw.add_argument("--workers", type=int_option(1, 1024), default=1, help="parallel processes (or Ray workers)")
     sw.add_argument("--backend", choices=("process", "ray"), default="process",
                     help="run cells in local processes or as Ray tasks (pip install 'unimask-sim[ray]')")
     sw.add_argument("--data-root", type=Path)
-    sw.add_argument("--seeds", type=int, help="episodes per grid point (default: the scenario's sweep.seeds)")
+    sw.add_argument("--seeds", type=int_option(1, 10000), help="episodes per grid point (default: the scenario's sweep.seeds)")
     sw.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     co = sub.add_parser("compare", help="paired-by-seed differences of every predictor in a sweep against a baseline")
     co.add_argument("sweep_dir", type=Path, help="a finished sweep's folder (with episodes.csv)")
@@ -47,12 +54,12 @@ def build_parser() -> CliParser:
                     help="the task timed: scenarios/handover.toml, or scenarios/teleop_latency.toml on the walk")
     be.add_argument("--predictor", default="h36m-world",
                     help="a baseline, an oracle, a shipped checkpoint name or a checkpoint file")
-    be.add_argument("--steps", type=int, default=250)
-    be.add_argument("--threads", type=int,
+    be.add_argument("--steps", type=int_option(1), default=250)
+    be.add_argument("--threads", type=int_option(1, 1024),
                     help="torch intra-op threads of the control loop (default 1, or $UNIMASK_SIM_TORCH_THREADS)")
     be.add_argument("--ik", action="store_true", help="time the handover's arm IK instead (default scenario)")
     be.add_argument("--robot", default="panda", choices=("panda", "arm7"), help="with --ik: the robot")
-    be.add_argument("--episodes", type=int, default=5, help="with --ik: episodes timed")
+    be.add_argument("--episodes", type=int_option(1), default=5, help="with --ik: episodes timed")
     be.add_argument("--json", type=Path, help="write the results here")
     ro = sub.add_parser("robot", help="built-in robot models")
     ro_sub = ro.add_subparsers(dest="robot_command", required=True, parser_class=CliParser)
@@ -68,7 +75,6 @@ def build_parser() -> CliParser:
 
 def parse_sets(items: list[str]) -> dict:
     """``--set section.key=value`` options → overrides (values in TOML syntax; bare words are strings)."""
-    from unimask.cli import UsageError
     from unimask.config import parse_toml_value
 
     overrides = {}
@@ -87,6 +93,7 @@ def _cmd_run(args) -> None:
     scenario, _ = load_scenario(args.scenario, parse_sets(args.set))
     seed = scenario.scenario.seed if args.seed is None else args.seed
     out = args.out or Path("runs") / scenario.name / f"seed_{seed}"
+    check_output_dir(out, "--out")
     metrics = run_scenario(scenario, seed, out, video=args.video, data_root=args.data_root)
     print(summary_table(metrics))
     print(f"wrote {out}/metrics.json, steps.csv, timing.json, plots" + (", video.mp4" if args.video else ""))
@@ -96,15 +103,12 @@ def _cmd_sweep(args) -> None:
     from sim.runner import run_sweep, summary_markdown
     from sim.scenario import load_scenario, parse_scenario
 
-    if args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    if args.seeds is not None and not 1 <= args.seeds <= 10000:
-        raise ValueError(f"--seeds must be in 1 .. 10000, got {args.seeds}")
     scenario, data = load_scenario(args.scenario, parse_sets(args.set))
     if args.seeds is not None:
         data.setdefault("sweep", {})["seeds"] = args.seeds
         scenario, _ = parse_scenario(data, str(args.scenario))
     out = args.out or Path("runs") / f"{scenario.name}-sweep"
+    check_output_dir(out, "--out")
     ran: list[str] = []
     start = time.perf_counter()
     summary = run_sweep(data, str(args.scenario), out, workers=args.workers, backend=args.backend,
@@ -124,6 +128,7 @@ _COMPARE_DEFAULT = ("success", "time_to_handover_restricted_s", "min_robot_human
 def _cmd_compare(args) -> None:
     from sim.runner import compare_sweep
 
+    check_output_file(args.json, "--json")
     result = compare_sweep(args.sweep_dir, args.baseline)
     shown = args.metrics or [m for m in _COMPARE_DEFAULT if m in result["metrics"]]
     for metric in shown:
@@ -144,11 +149,10 @@ def _cmd_compare(args) -> None:
 def _cmd_bench(args) -> None:
     from sim.bench import bench_ik, bench_task
 
+    check_output_file(args.json, "--json")
     if args.threads is not None:
         from sim.tasks.scene import TORCH_THREADS_ENV
 
-        if args.threads < 1:
-            raise ConfigError(f"--threads must be >= 1, got {args.threads}")
         os.environ[TORCH_THREADS_ENV] = str(args.threads)  # read when the first scene is built
     if args.ik:
         result = [bench_ik(args.robot, args.episodes, clearance) for clearance in (0.05, 0.0)]
@@ -166,6 +170,7 @@ def _cmd_robot(args) -> None:
     from sim.panda import panda_xml
     from sim.report import write_text
 
+    check_output_file(args.out, "--out")
     write_text(args.out, panda_xml())
     print(f"wrote {args.out} (Franka Emika Panda, built from its published kinematics and limits)")
 
@@ -175,6 +180,7 @@ def _cmd_human(args) -> None:
     from sim.report import write_text
     from unimask.skeleton import cmu_skeleton, h36m_skeleton
 
+    check_output_file(args.out, "--out")
     if args.bvh is not None:
         from sim.human import bvh_clip
         from unimask.data.bvh import read_bvh

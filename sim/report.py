@@ -6,6 +6,7 @@ times (those go to ``timing.json``), so two runs of the same seed give byte-iden
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -16,6 +17,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from unimask.fileio import atomic_write
 
 __all__ = ["versions", "write_json", "write_csv", "write_text", "plot_run", "plot_sweep", "VideoWriter"]
 
@@ -33,10 +36,7 @@ def versions() -> dict[str, str]:
 
 
 def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    write(tmp)
-    tmp.replace(path)
+    atomic_write(path, write)  # a failure leaves neither a half file nor a temporary one
 
 
 def _clean(value):
@@ -222,3 +222,10 @@ class VideoWriter:
         self.renderer.close()
         self._tmp.replace(self.path)
         return self.path
+
+    def discard(self) -> None:
+        """Close without keeping anything (the run failed or was interrupted)."""
+        with contextlib.suppress(Exception):
+            self._writer.close()
+            self.renderer.close()
+        self._tmp.unlink(missing_ok=True)

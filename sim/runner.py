@@ -5,8 +5,10 @@ byte-identical for the same scenario and seed), ``steps.csv`` (one row per contr
 joint, observation mask, prediction errors, robot state), ``timing.json`` (wall-clock cost per step),
 ``error_over_time.png``, ``error_vs_horizon.png`` and with ``video`` ``video.mp4``.
 
-A sweep runs each (grid point, seed) cell as an independent run in ``DIR/cells/<cell>/``, in parallel
-processes (or on Ray), skips cells whose ``metrics.json`` exists (so a killed sweep resumes), then
+A run writes ``metrics.json`` last (atomically, as every file): it is the run's completion marker, so a
+folder with it holds every other output. A sweep runs each (grid point, seed) cell as an independent run
+in ``DIR/cells/<cell>/``, in parallel processes (or on Ray), skips cells whose ``metrics.json`` exists and
+reads back as a JSON table (so a killed sweep resumes; a corrupt one is reported by path and run again), then
 aggregates ``DIR/episodes.csv`` (one row per episode), ``DIR/summary.csv`` (per grid point: n, every metric's
 mean with its 95 % bootstrap interval, success and failure rates with Wilson intervals, the time to handover
 as a censored time: Kaplan–Meier median and restricted mean) and ``DIR/sweep.png``. :func:`compare_sweep`
@@ -15,8 +17,10 @@ pairs the episodes by seed against a baseline predictor (:mod:`sim.stats`).
 
 from __future__ import annotations
 
+import json
 import os
 import re
+import warnings
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
@@ -51,20 +55,24 @@ def run_scenario(scenario: Scenario, seed: int, out_dir: str | Path, *, video: b
     writer = VideoWriter(out_dir / "video.mp4", task.model, fps=task.control_hz, views=cameras) if video else None
     records, plan_ms, predictor_ms = [], [], []
     bar = tqdm(total=total, desc=f"{scenario.name} seed {seed}", unit="step", disable=not progress, leave=False)
-    while not task.done:
-        record = task.step()
-        records.append(record)
-        plan_ms.append(record.plan_ms)
-        predictor_ms.append(record.percept.predictor_ms)
+    try:
+        while not task.done:
+            record = task.step()
+            records.append(record)
+            plan_ms.append(record.plan_ms)
+            predictor_ms.append(record.percept.predictor_ms)
+            if writer is not None:
+                p = record.percept
+                writer.add_frame(task.data, p.now, _ahead(task, p), truth=p.truth, seen_by=p.seen_by)
+            bar.update(1)
+    except BaseException:
         if writer is not None:
-            p = record.percept
-            writer.add_frame(task.data, p.now, _ahead(task, p), truth=p.truth, seen_by=p.seen_by)
-        bar.update(1)
+            writer.discard()  # no half-written temporary video left behind
+        raise
     bar.close()
     metrics = {"scenario": scenario.name, "task": scenario.scenario.task, "seed": seed,
                "predictor": scenario.predictor.name, "versions": versions(), **task.metrics()}
     rows = _step_rows(task, records)
-    write_json(out_dir / "metrics.json", metrics)
     write_csv(out_dir / "steps.csv", rows)
     write_json(out_dir / "timing.json", _timing(plan_ms, predictor_ms, task.control_hz))
     error_key, label = ("recon_error_m", "reconstruction error (predicted joints)") if is_handover else \
@@ -72,6 +80,7 @@ def run_scenario(scenario: Scenario, seed: int, out_dir: str | Path, *, video: b
     plot_run(out_dir, rows, metrics, error_key, label)
     if writer is not None:
         writer.close()
+    write_json(out_dir / "metrics.json", metrics)  # last: the completion marker of a sweep cell
     return metrics
 
 
@@ -178,7 +187,7 @@ def run_sweep(data: dict, source: str, out_dir: str | Path, *, workers: int = 1,
     for overrides, _ in cells:
         parse_scenario(data, source, overrides)  # every grid value checked before anything runs
     out_dir = Path(out_dir)
-    todo = [(o, s) for o, s in cells if not (out_dir / "cells" / cell_name(o, s) / "metrics.json").is_file()]
+    todo = [(o, s) for o, s in cells if read_cell(out_dir / "cells" / cell_name(o, s)) is None]
     root = None if data_root is None else str(data_root)
     jobs = [(data, source, o, s, str(out_dir / "cells" / cell_name(o, s)), root) for o, s in todo]
     bar = tqdm(total=len(cells), initial=len(cells) - len(todo), desc=f"sweep {scenario.name}", unit="cell")
@@ -242,15 +251,33 @@ def _flat_metrics(metrics: dict) -> dict[str, Any]:
     return flat
 
 
+def read_cell(cell_dir: Path) -> dict | None:
+    """A cell's metrics, or None when it has not finished; a metrics.json that does not read back as a
+    JSON table (a truncated or foreign file) is warned about by path and counts as not finished."""
+    from unimask.fileio import read_text
+
+    path = Path(cell_dir) / "metrics.json"
+    if not path.is_file():
+        return None
+    try:
+        metrics = json.loads(read_text(path, "JSON file"))
+    except (ValueError, OSError) as err:  # JSONDecodeError and TextFileError are ValueErrors
+        warnings.warn(f"{path}: corrupt cell ({str(err).splitlines()[0]}); it is run again", stacklevel=2)
+        return None
+    if not isinstance(metrics, dict):
+        warnings.warn(f"{path}: corrupt cell (a JSON {type(metrics).__name__}, not a table); it is run again",
+                      stacklevel=2)
+        return None
+    return metrics
+
+
 def read_episodes(scenario: Scenario, out_dir: Path) -> list[dict]:
     """One flat row per finished cell: its grid values, then every scalar metric (in the sweep's order)."""
-    import json
-
     rows = []
     for overrides, seed in sweep_cells(scenario):
-        path = out_dir / "cells" / cell_name(overrides, seed) / "metrics.json"
-        if path.is_file():
-            rows.append({**overrides, **_flat_metrics(json.loads(path.read_text()))})
+        metrics = read_cell(out_dir / "cells" / cell_name(overrides, seed))
+        if metrics is not None:
+            rows.append({**overrides, **_flat_metrics(metrics)})
     return rows
 
 
@@ -261,9 +288,9 @@ def aggregate_sweep(scenario: Scenario, out_dir: Path) -> list[dict]:
         return []
     grid = list(scenario.sweep.grid)
     groups: dict[tuple, list[dict]] = {}
-    for row in rows:
-        groups.setdefault(tuple((k, row[k]) for k in grid), []).append(row)
-    summary = [_summarise(dict(key), cells, scenario) for key, cells in groups.items()]
+    for row in rows:  # keyed by the values' JSON text: a grid value may be a list (unhashable)
+        groups.setdefault(json.dumps([row[k] for k in grid]), []).append(row)
+    summary = [_summarise({k: cells[0][k] for k in grid}, cells, scenario) for cells in groups.values()]
     columns = list(dict.fromkeys(k for r in rows for k in r))
     write_csv(out_dir / "episodes.csv", [{c: r.get(c, "") for c in columns} for r in rows])
     write_csv(out_dir / "summary.csv", summary)
@@ -292,13 +319,14 @@ def _is_number(v) -> bool:
 def _summarise(overrides: dict, cells: list[dict], scenario: Scenario) -> dict:
     """One summary row: n, rates with Wilson intervals, censored times, every metric's mean and interval."""
     row: dict[str, Any] = {**overrides, "n": len(cells)}
-    if scenario.scenario.task == "handover":
-        outcomes = [c["outcome"] for c in cells]
+    outcomes = [c["outcome"] for c in cells if "outcome" in c]  # a grid over scenario.task mixes tasks
+    if outcomes:
         for name, count in [("success_rate", outcomes.count("success"))] + \
                 [(f"failure_rate.{cause}", outcomes.count(cause)) for cause in FAILURES]:
-            rate, low, high = wilson_ci(count, len(cells))
+            rate, low, high = wilson_ci(count, len(outcomes))
             row.update({name: rate, f"{name}_ci95_low": low, f"{name}_ci95_high": high})
-        times = censored_times([c.get("time_to_handover_s") for c in cells], scenario.handover.timeout_s)
+        times = censored_times([c.get("time_to_handover_s") for c in cells if "outcome" in c],
+                               scenario.handover.timeout_s)
         row.update({"time_to_handover_km_median_s": times["km_median"], "time_to_handover_rmst_s": times["rmst"],
                     "time_to_handover_rmst_ci95_low": times["rmst_ci95_low"],
                     "time_to_handover_rmst_ci95_high": times["rmst_ci95_high"]})
@@ -347,8 +375,11 @@ def summary_markdown(summary: list[dict], task: str, grid: list[str]) -> str:
         for _, key, interval in columns:
             value = row.get(key)
             low, high = (row.get(f"{interval}_ci95_{end}") for end in ("low", "high")) if interval else (None, None)
-            cells.append("—" if value in (None, "") else f"{value:.3g}" + ("" if low in (None, "") else
-                                                                             f" [{low:.3g}, {high:.3g}]"))
+            if not _is_number(value):  # absent from these cells (or not a number)
+                cells.append("—" if value in (None, "") else str(value))
+                continue
+            interval = f" [{low:.3g}, {high:.3g}]" if _is_number(low) and _is_number(high) else ""
+            cells.append(f"{value:.3g}{interval}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

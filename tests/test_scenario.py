@@ -194,8 +194,9 @@ def test_sweep_seeds_option_overrides_the_scenario(tmp_path, capsys):
     assert (tmp_path / "o" / "episodes.csv").read_text().count("\n") == 3
     table = capsys.readouterr().out
     assert "| n | error [m] |" in table and "| 2 |" in table  # the summary as Markdown, n and intervals
-    assert sim_main(["sweep", str(path), "--seeds", "0"]) == 2
-    assert "--seeds must be in 1 .. 10000" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="2"):  # argparse's one-line error, naming the option
+        sim_main(["sweep", str(path), "--seeds", "0"])
+    assert "argument --seeds: must be in 1 .. 10000, got 0" in capsys.readouterr().err
 
 
 def test_a_recorded_clip_is_turned_to_face_the_robot():

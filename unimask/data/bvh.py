@@ -29,6 +29,7 @@ from typing import TextIO
 
 import numpy as np
 
+from unimask.fileio import TextFileError, read_text
 from unimask.rotations import euler_to_matrix, matrix_to_euler
 from unimask.skeleton import Skeleton, fk
 
@@ -59,6 +60,8 @@ TYPICAL_HEIGHT_M = 1.7
 _WRITE_TOLERANCE = 1e-6  # [rad] or [m]: how far a value without a channel may be from its implied value
 _NUMBER_FORMAT = "%.9f"
 _TOKEN = re.compile(r"[{}]|[^\s{}]+")
+# Joints nested deeper than this are refused (a body is ~10 deep; the parser and FK recurse per level).
+MAX_DEPTH = 200
 
 
 class BVHError(ValueError):
@@ -308,10 +311,11 @@ class _Tokens:
 
 def _read_lines(path: str | os.PathLike) -> list[str]:
     try:
-        text = Path(path).read_text(encoding="utf-8", errors="replace")
-    except OSError as exc:
-        raise BVHError(path, None, f"cannot read the file ({exc.strerror or exc}); expected a readable BVH "
-                                   "file") from exc
+        text = read_text(path, "BVH file")
+    except FileNotFoundError:
+        raise BVHError(path, None, "cannot read the file (no such file); expected a readable BVH file") from None
+    except TextFileError as err:
+        raise BVHError(path, err.line, err.reason) from None
     if not text.strip():
         raise BVHError(path, 1, "the file is empty; expected 'HIERARCHY'")
     return text.splitlines()
@@ -329,16 +333,18 @@ def _parse_hierarchy(tokens: _Tokens) -> _Hierarchy:
     tokens.expect("HIERARCHY")
     tokens.expect("ROOT")
     hierarchy = _Hierarchy([], [], [], [])
-    _parse_joint(tokens, hierarchy, parent=-1, keyword="ROOT")
+    _parse_joint(tokens, hierarchy, parent=-1, keyword="ROOT", depth=0)
     if (item := tokens.peek()) is not None:
         raise tokens.error(item[0], f"found {item[1]!r} after the root joint; expected 'MOTION' "
                                     "(one ROOT per file)")
     return hierarchy
 
 
-def _parse_joint(tokens: _Tokens, hierarchy: _Hierarchy, parent: int, keyword: str) -> None:
-    """A ROOT or JOINT block, its keyword already consumed."""
+def _parse_joint(tokens: _Tokens, hierarchy: _Hierarchy, parent: int, keyword: str, depth: int) -> None:
+    """A ROOT or JOINT block, its keyword already consumed; ``depth``: joints above it."""
     keyword_line = tokens.items[tokens.pos - 1][0]
+    if depth > MAX_DEPTH:
+        raise tokens.error(keyword_line, f"joints nested {depth} deep; expected at most {MAX_DEPTH}")
     name = " ".join(tokens.rest_of_line(keyword_line))
     if not name:
         raise tokens.error(keyword_line, f"{keyword} without a name; expected '{keyword} <name>'")
@@ -353,7 +359,7 @@ def _parse_joint(tokens: _Tokens, hierarchy: _Hierarchy, parent: int, keyword: s
         if token == "}":
             return
         if token.upper() == "JOINT":
-            _parse_joint(tokens, hierarchy, index, "JOINT")
+            _parse_joint(tokens, hierarchy, index, "JOINT", depth + 1)
         elif token.lower() == "end":
             tokens.expect("Site")
             _parse_end_site(tokens, hierarchy, index)

@@ -3,9 +3,18 @@
 from __future__ import annotations
 
 import re
+import warnings
 from pathlib import Path
 
-from unimask.data.expmap import DataError, Frame, Sequence, check_selection, expmap_to_positions, read_expmap_file
+from unimask.data.expmap import (
+    DataError,
+    Frame,
+    Sequence,
+    check_selection,
+    expmap_to_positions,
+    read_expmap_file,
+    warn_missing,
+)
 from unimask.skeleton import cmu_skeleton
 
 __all__ = ["ACTIONS", "SPLITS", "load_sequence", "load_split"]
@@ -40,7 +49,9 @@ def load_split(
     sample_rate: int = 2,
     frame: Frame = "benchmark",
 ) -> list[Sequence]:
-    """All takes found under ``root/<split>/<action>/``, sorted by action and take number."""
+    """All takes found under ``root/<split>/<action>/``, sorted by action and take number; an action with no
+    takes is warned about by name, and so is a file there not named ``<action>_<n>.txt`` (e.g. a stray copy),
+    which is skipped."""
     root = Path(root).expanduser()
     actions = check_selection("CMU", split, SPLITS, actions, ACTIONS)
     folder = root / SPLITS[split]
@@ -48,8 +59,22 @@ def load_split(
         raise DataError(f"{folder}: no such folder; expected the CMU exp-map release with train/ and test/")
     sequences = []
     for action in actions:
-        files = sorted((folder / action).glob(f"{action}_*.txt"), key=lambda p: int(_TAKE.match(p.stem)["n"]))
+        files = _takes(folder / action, action)
+        if not files:
+            warn_missing(folder / action, f"action {action!r} (no {action}_<n>.txt takes)")
         sequences += [load_sequence(p, sample_rate=sample_rate, frame=frame) for p in files]
     if not sequences:
         raise DataError(f"{folder}: no CMU files (expected e.g. {folder / 'walking' / 'walking_1.txt'})")
     return sequences
+
+
+def _takes(folder: Path, action: str) -> list[Path]:
+    """The take files of one action folder in take order; other ``*.txt`` files there are warned about."""
+    takes = []
+    for path in sorted(folder.glob("*.txt")):
+        match = _TAKE.match(path.stem)
+        if match is None or match["action"] != action:
+            warnings.warn(f"{path}: not a take of {action!r} (expected {action}_<n>.txt); skipped", stacklevel=3)
+            continue
+        takes.append((int(match["n"]), path))
+    return [path for _, path in sorted(takes)]

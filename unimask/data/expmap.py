@@ -18,6 +18,7 @@ from typing import Literal
 
 import numpy as np
 
+from unimask.fileio import TextFileError, read_text
 from unimask.rotations import expmap_to_matrix
 from unimask.skeleton import Skeleton, fk
 
@@ -66,7 +67,10 @@ def read_expmap_file(path: str | Path, values_per_row: int) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: no such file")
-    lines = path.read_text().splitlines()
+    try:
+        lines = read_text(path, "exp-map text file").splitlines()
+    except TextFileError as err:
+        raise DataError(str(err)) from None
     rows = [line.strip().rstrip(",") for line in lines]
     rows = [r for r in rows if r]
     if not rows:
