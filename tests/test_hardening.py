@@ -50,7 +50,7 @@ def test_non_utf8_config_scenario_and_data_name_the_file_and_line(tmp_path, caps
     scenario = tmp_path / "latin_scenario.toml"
     scenario.write_bytes(TELEOP.encode() + b'description = "\xff"\n')
     assert sim_main(["run", str(scenario), "--out", str(tmp_path / "o")]) == 2
-    one_line_error(capsys, "latin_scenario.toml:12: byte 0xff is not UTF-8")
+    one_line_error(capsys, "latin_scenario.toml:13: byte 0xff is not UTF-8")
     (tmp_path / "S5").mkdir()
     (tmp_path / "S5" / "walking_1.txt").write_bytes(b"0,0\n\xe9\n")
     assert main(["eval", "--dataset", "h36m", "--root", str(tmp_path)]) == 2

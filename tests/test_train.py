@@ -119,6 +119,7 @@ def test_two_process_ddp_on_cpu(tmp_path):
         capture_output=True, text=True, env=env, timeout=240,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.count("best validation MPJPE") == 1 and "inf mm" not in proc.stdout  # rank 0 reports
     state = torch.load(tmp_path / "last.pt", weights_only=True)
     assert state["step"] == 8 and "2 process" in state["hardware"]
 

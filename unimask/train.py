@@ -409,9 +409,6 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
                  "synthetic_fraction": cfg.data.synthetic_fraction,
                  "synthetic_handovers": cfg.data.synthetic_handovers,
                  "train_windows": int(sum(len(s.starts) for s in sources if s is not None))}
-    if rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "config.toml").write_text(to_toml(cfg))
     autocast = (torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16) if precision == "bf16"
                 else nullcontext())
     stop_at = cfg.optim.steps if until is None else min(until, cfg.optim.steps)
@@ -433,6 +430,9 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
 
     scored = model if ema is None else ema.module  # the weights that are saved
     with _stop_on_signals() as stop:
+        if rank == 0:  # from here on a signal stops the run after a step, saved
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "config.toml").write_text(to_toml(cfg))
         for step in bar:
             lr = cfg.optim.lr * _lr_factor(step, cfg.optim)
             loss = _optimise(cfg, net, model, opt, ema, sample_batch(cfg, sources, skeleton, step, rank, per_rank),
