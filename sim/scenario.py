@@ -36,9 +36,9 @@ from sim.tasks.common import BASELINES, PREDICTOR_NAMES, PerceptionConfig
 from sim.tasks.handover import HandoverConfig
 from sim.tasks.teleop import TeleopConfig
 from unimask.baselines import make_baseline
+from unimask.checkpoints import MODEL_KEYS, read_checkpoint, shipped_checkpoints
 from unimask.config import ConfigError, load_dataclass, load_toml
 from unimask.data.synthetic import BUILTIN_MOTIONS, Clip, make_clip
-from unimask.online import shipped_checkpoints
 from unimask.skeleton import fk, h36m_skeleton, joint_map
 
 # The predictors see Human3.6M's joints (the shipped checkpoints' tree); a clip on another tree is mapped onto it.
@@ -122,7 +122,10 @@ class PredictorConfig:
                 raise ValueError(f"params: predictor {self.name!r} takes none; only the baselines do "
                                  f"({', '.join(BASELINES)})")
             make_baseline(self.name, **self.params)  # an unknown or out-of-range parameter fails here
-        if self.name in PREDICTOR_NAMES or self.name in shipped_checkpoints() or Path(self.name).is_file():
+        if self.name in PREDICTOR_NAMES or self.name in shipped_checkpoints():
+            return
+        if Path(self.name).is_file():  # read now, so a truncated or foreign file fails before any episode
+            read_checkpoint(self.name, require=MODEL_KEYS)
             return
         raise ValueError(f"unknown predictor {self.name!r}; expected one of {', '.join(PREDICTOR_NAMES)}, a shipped "
                          f"checkpoint ({', '.join(shipped_checkpoints())}) or a checkpoint file")

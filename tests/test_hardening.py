@@ -77,6 +77,17 @@ def test_cmu_stray_files_and_absent_actions_are_warned_about_by_name(tmp_path):
     assert any("missing action 'running'" in m for m in messages)
 
 
+def test_a_stray_h36m_file_name_is_a_data_error(tmp_path):
+    from unimask.data import h36m
+    from unimask.data.expmap import DataError
+
+    stray = tmp_path / "S5" / "walking_1 copy.txt"
+    stray.parent.mkdir()
+    stray.write_text(",".join(["0"] * h36m.VALUES_PER_ROW) + "\n")
+    with pytest.raises(DataError, match=r"walking_1 copy.txt: file name should be <action>_<n>.txt"):
+        h36m.load_sequence(stray)
+
+
 def test_deeply_nested_bvh_is_a_clear_error(tmp_path, capsys):
     from unimask.data.bvh import MAX_DEPTH, BVHError, read_bvh
 
@@ -108,6 +119,16 @@ def test_config_values_of_the_wrong_shape_fail_before_any_work(tmp_path, capsys,
     config.write_text(text)
     assert main(["train", str(config), "--out", str(tmp_path / "run")]) == 2
     one_line_error(capsys, "bad.toml", needle)
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_missing_data_root_fails_before_any_work(tmp_path, capsys):
+    config = tmp_path / "h36m.toml"
+    config.write_text(TINY.read_text().replace('dataset = "synthetic"', 'dataset = "h36m"'))
+    assert main(["train", str(config), "--out", str(tmp_path / "run")]) == 2
+    one_line_error(capsys, "h36m.toml: data.root '' is not a folder")
+    assert main(["train", str(config), "--out", str(tmp_path / "run"), "--root", str(tmp_path / "none")]) == 2
+    one_line_error(capsys, "--root", "none' is not a folder")
     assert not (tmp_path / "run").exists()
 
 
@@ -185,6 +206,16 @@ def test_truncated_and_garbage_checkpoints_are_one_line_errors_in_every_command(
     assert main(["train", str(TINY), "--out", str(run), "--resume"]) == 2
     one_line_error(capsys, f"{run / 'last.pt'}: not a loadable checkpoint")
     assert not (tmp_path / "e.pt").exists() and not (tmp_path / "c.png").exists() and no_temporary_files(tmp_path)
+
+
+def test_a_scenario_naming_a_garbage_checkpoint_fails_at_load(tmp_path, capsys):
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"PK\x03\x04 not really a zip")
+    path = tmp_path / "s.toml"
+    path.write_text(TELEOP)
+    assert sim_main(["run", str(path), "--set", f"predictor.name={garbage}", "--out", str(tmp_path / "o")]) == 2
+    one_line_error(capsys, "s.toml: invalid [predictor]", f"{garbage}: not a loadable checkpoint")
+    assert not (tmp_path / "o").exists()
 
 
 def test_a_checkpoint_missing_a_key_names_the_key(tmp_path, capsys, trained):
@@ -366,3 +397,53 @@ def test_a_killed_run_loses_at_most_the_checkpoint_interval(tmp_path):
     assert state["step"] > 0 and "val_mpjpe_mm" not in state
     assert main(["train", str(config), "--out", str(tmp_path), "--steps", "100000", "--resume",
                  "--until", str(state["step"] + 1)]) == 0
+
+
+# --- one home for checkpoints, imports one way ------------------------------------------------------------
+
+
+def _module_imports(root: Path, package: str) -> dict[str, set[str]]:
+    """Module → the package modules it imports at module level (imports inside functions are lazy)."""
+    import ast
+
+    graph: dict[str, set[str]] = {}
+    for path in (root / package).rglob("*.py"):
+        name = ".".join(path.relative_to(root).with_suffix("").parts).removesuffix(".__init__")
+        tree = ast.parse(path.read_text())
+        found = set()
+        for node in tree.body:
+            if isinstance(node, ast.ImportFrom) and node.module:
+                base = node.module if node.level == 0 else ".".join([*name.split(".")[: -node.level], node.module])
+                found.add(base)
+            elif isinstance(node, ast.Import):
+                found.update(alias.name for alias in node.names)
+        graph[name] = {m for m in found if m.startswith(package + ".") and m != name}
+    return graph
+
+
+def test_nothing_in_unimask_imports_in_a_circle():
+    graph = _module_imports(Path(__file__).parents[1], "unimask")
+    state: dict[str, int] = {}
+
+    def visit(module: str, trail: list[str]) -> None:
+        if state.get(module) == 1:
+            raise AssertionError(f"import cycle: {' -> '.join([*trail, module])}")
+        if state.get(module) == 2 or module not in graph:
+            return
+        state[module] = 1
+        for dependency in sorted(graph[module]):
+            visit(dependency, [*trail, module])
+        state[module] = 2
+
+    for module in sorted(graph):
+        visit(module, [])
+    assert "unimask.ensemble" in graph["unimask.checkpoints"] and "unimask.checkpoints" not in graph["unimask.ensemble"]
+    users = [m for m, deps in graph.items() if "unimask.cli" in deps]
+    assert users == [], f"only the entry point may import unimask.cli: {users}"
+
+
+def test_old_imports_of_the_cli_helpers_and_checkpoint_loading_keep_working():
+    from unimask import cli, cliutil, online
+
+    assert cli.CliParser is cliutil.CliParser and cli.run_cli is cliutil.run_cli
+    assert cli.write_json_atomic is cliutil.write_json_atomic and online.load_checkpoint is load_checkpoint

@@ -579,6 +579,11 @@ def train_from_cli(args) -> None:
         if not torch.cuda.is_available():
             raise ValueError("--device cuda: no CUDA device is available")
     check_output_dir(cfg.out_dir, "--out" if args.out is not None else f"{args.config}: out")
+    root = cfg.data.root and Path(cfg.data.root).expanduser()
+    if cfg.data.dataset == "h36m" and not (root and root.is_dir()):
+        where = "--root" if args.root is not None else f"{args.config}: data.root"
+        raise ConfigError(f"{where} {cfg.data.root!r} is not a folder; expected the Human3.6M exp-map folder "
+                          "(pass --root DIR)")
     if args.resume and not (cfg.out_dir / "last.pt").is_file():
         raise FileNotFoundError(f"--resume: {cfg.out_dir / 'last.pt'} does not exist")
     command = "unimask " + " ".join(sys.argv[1:]) if sys.argv and "unimask" in sys.argv[0] else ""

@@ -32,11 +32,11 @@ _TAKE = re.compile(r"^(?P<action>.+)_(?P<n>\d+)$")
 def load_sequence(path: str | Path, *, sample_rate: int = 2, frame: Frame = "benchmark") -> Sequence:
     """One file as positions [m] of the 38 joints, downsampled by ``sample_rate``."""
     path = Path(path)
-    rows = read_expmap_file(path, VALUES_PER_ROW)
-    positions = expmap_to_positions(rows, cmu_skeleton(38), frame, unit_m=UNIT_M, root_deltas=False)[::sample_rate]
     match = _TAKE.match(path.stem)
     if match is None:
         raise DataError(f"{path}: file name should be <action>_<n>.txt")
+    rows = read_expmap_file(path, VALUES_PER_ROW)
+    positions = expmap_to_positions(rows, cmu_skeleton(38), frame, unit_m=UNIT_M, root_deltas=False)[::sample_rate]
     return Sequence(path.parent.parent.name, match["action"], int(match["n"]), positions,
                     RECORDED_FPS / sample_rate, frame, path)
 

@@ -39,10 +39,12 @@ def _load_phases(path: str | Path, sample_rate: int, frame: Frame, phases: tuple
     for phase in phases:
         if not 0 <= phase < sample_rate:
             raise ValueError(f"phase must be in 0 .. {sample_rate - 1}, got {phase}")
+    action, _, sub = path.stem.rpartition("_")
+    if not action or not sub.isdigit():  # e.g. a stray "walking_1 copy.txt"
+        raise DataError(f"{path}: file name should be <action>_<n>.txt")
     rows = read_expmap_file(path, VALUES_PER_ROW)
     # Integrate the root at the recorded rate, then downsample, so the world trajectory is exact.
     positions = expmap_to_positions(rows, h36m_skeleton(32), frame)
-    action, _, sub = path.stem.rpartition("_")
     return [Sequence(path.parent.name, action, int(sub), positions[p::sample_rate], RECORDED_FPS / sample_rate,
                      frame, path) for p in phases]
 
