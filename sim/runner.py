@@ -395,12 +395,18 @@ def compare_sweep(out_dir: str | Path, baseline: str) -> dict:
     Returns ``{"baseline", "metrics": {metric: {predictor: {"diff_mean", "ci95": [lo, hi], "n"}}}}``.
     """
     import csv
+    import io
+
+    from unimask.fileio import read_text
 
     path = Path(out_dir) / "episodes.csv"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file; run `unimask-sim sweep` into {out_dir} first")
-    with path.open(newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = list(csv.DictReader(io.StringIO(read_text(path, "CSV file"), newline="")))
+    missing = [c for c in ("predictor", "seed") if not rows or c not in rows[0]]
+    if missing:
+        raise ValueError(f"{path}: no episodes with column(s) {', '.join(missing)}; expected the episodes.csv "
+                         "of `unimask-sim sweep`")
     names = sorted({r["predictor"] for r in rows})
     if baseline not in names:
         raise ValueError(f"--baseline {baseline!r} is not in {path}; its predictors: {', '.join(names)}")

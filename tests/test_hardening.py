@@ -349,6 +349,15 @@ def test_aggregation_tolerates_cells_with_different_metric_keys(tmp_path):
     assert "outcome" in header and "tracking_error_mean_m" in header
 
 
+def test_compare_names_a_foreign_or_undecodable_episodes_file(tmp_path, capsys):
+    (tmp_path / "episodes.csv").write_text("a,b\n1,2\n")
+    assert sim_main(["compare", str(tmp_path), "--baseline", "x"]) == 2
+    one_line_error(capsys, "episodes.csv: no episodes with column(s) predictor, seed")
+    (tmp_path / "episodes.csv").write_bytes(b"predictor,seed\n\xff,0\n")
+    assert sim_main(["compare", str(tmp_path), "--baseline", "x"]) == 2
+    one_line_error(capsys, "episodes.csv:2: byte 0xff is not UTF-8")
+
+
 # --- interrupted training ---------------------------------------------------------------------------------
 
 

@@ -152,6 +152,13 @@ class TrainConfig:
         check_range("val_every", self.val_every, 1)
         check_range("log_every", self.log_every, 1)
         check_range("checkpoint_every_s", self.checkpoint_every_s, 0.001, unit="[s]")
+        # Degenerate values the nested tables' own checks let through, refused before any data is read.
+        check_range("masks.t_obs", self.masks.t_obs, 1, unit="[frames]")
+        check_range("masks.t_past", self.masks.t_past, 1, unit="[frames]")
+        check_range("data.val_windows_per_take", self.data.val_windows_per_take, 1)
+        check_range("optim.warmup_steps", self.optim.warmup_steps, 0)
+        if not self.optim.lr > 0 or not self.optim.grad_clip > 0:
+            raise ValueError(f"optim.lr and optim.grad_clip must be > 0, got {self.optim.lr} and {self.optim.grad_clip}")
 
     @property
     def window(self) -> int:
