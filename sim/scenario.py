@@ -37,7 +37,7 @@ from sim.tasks.handover import HandoverConfig
 from sim.tasks.teleop import TeleopConfig
 from unimask.baselines import make_baseline
 from unimask.checkpoints import MODEL_KEYS, read_checkpoint, shipped_checkpoints
-from unimask.config import ConfigError, load_dataclass, load_toml
+from unimask.config import ConfigError, check_range, load_dataclass, load_toml
 from unimask.data.synthetic import BUILTIN_MOTIONS, Clip, make_clip
 from unimask.skeleton import fk, h36m_skeleton, joint_map
 
@@ -58,10 +58,8 @@ class ScenarioInfo:
     def __post_init__(self) -> None:
         if not self.name or any(c in self.name for c in "/\\"):
             raise ValueError(f"name must be a non-empty string without slashes, got {self.name!r}")
-        if self.seed < 0:
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
-        if not 1.0 <= self.control_hz <= 500.0:
-            raise ValueError(f"control_hz must be in 1 .. 500 [Hz], got {self.control_hz}")
+        check_range("seed", self.seed, 0)
+        check_range("control_hz", self.control_hz, 1.0, 500.0, "[Hz]")
 
 
 RECORDED_FILES = {"h36m": "<subject>/<action>_<take>.txt", "cmu": "<split>/<action>/<action>_<n>.txt",
@@ -178,8 +176,7 @@ class SweepConfig:
     grid: dict[str, list] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not 1 <= self.seeds <= 10000:
-            raise ValueError(f"seeds must be in 1 .. 10000, got {self.seeds}")
+        check_range("seeds", self.seeds, 1, 10000)
         for key, values in self.grid.items():
             if not values:
                 raise ValueError(f"grid key {key!r} needs at least one value")

@@ -262,6 +262,11 @@ def test_output_paths_are_checked_before_the_work(tmp_path, capsys, trained):
     one_line_error(capsys, f"--out {a_file}: is a file")
     assert sim_main(["sweep", str(scenario), "--out", str(a_file)]) == 2
     one_line_error(capsys, f"--out {a_file}: is a file")
+    assert main(["curves", str(trained / "best.pt"), "--out", str(trained / "best.pt")]) == 2
+    one_line_error(capsys, "is also an input")
+    assert main(["ensemble", str(trained / "best.pt"), str(trained / "last.pt"), "--out", str(trained / "last.pt")]) == 2
+    one_line_error(capsys, "is also an input")
+    assert load_checkpoint(trained / "best.pt") and load_checkpoint(trained / "last.pt")  # both untouched
     assert time.perf_counter() - start < 30  # refused up front, not after an evaluation or an episode
     assert a_file.read_text() == "keep me" and no_temporary_files(tmp_path)
 

@@ -126,7 +126,7 @@ def _cmd_bench(args) -> None:
 def _cmd_ensemble(args) -> None:
     from unimask.checkpoints import build_ensemble
 
-    check_output_file(args.out, "--out")
+    check_output_file(args.out, "--out", inputs=args.checkpoints)
     command = shlex.join(["unimask", "ensemble", *args.checkpoints, "--out", str(args.out)])
     print(f"wrote {build_ensemble(args.checkpoints, args.out, command)}")
 
@@ -134,7 +134,7 @@ def _cmd_ensemble(args) -> None:
 def _cmd_curves(args) -> None:
     from unimask.plots import plot_training_curves
 
-    check_output_file(args.out, "--out")
+    check_output_file(args.out, "--out", inputs=[args.checkpoint])
     print(f"wrote {plot_training_curves(args.checkpoint, args.out)}")
 
 

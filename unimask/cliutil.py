@@ -11,6 +11,7 @@ import json
 import sys
 import tempfile
 import warnings
+from collections.abc import Iterable
 from pathlib import Path
 
 from unimask.config import check_range
@@ -84,13 +85,15 @@ def _writable_ancestor(path: Path, option: str) -> None:
                          "writable folder") from None
 
 
-def check_output_file(path: Path | None, option: str) -> None:
-    """``path`` can be written as a file (None: the option was not given)."""
+def check_output_file(path: Path | None, option: str, inputs: Iterable[str | Path] = ()) -> None:
+    """``path`` can be written as a file and is none of the command's ``inputs`` (None: not given)."""
     if path is None:
         return
     path = Path(path).expanduser()
     if path.is_dir():
         raise UsageError(f"{option} {path}: is a folder; expected a file name")
+    if path.exists() and any(Path(i).expanduser().exists() and path.samefile(Path(i).expanduser()) for i in inputs):
+        raise UsageError(f"{option} {path}: is also an input; expected a new file name (the input is kept)")
     _writable_ancestor(path, option)
 
 
