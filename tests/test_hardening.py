@@ -228,6 +228,15 @@ def test_a_checkpoint_missing_a_key_names_the_key(tmp_path, capsys, trained):
         read_checkpoint(trained / "best.pt", require=("model", "optimizer", "best_val"))
 
 
+def test_resuming_with_another_model_fails_before_the_data_and_keeps_the_run(tmp_path, capsys, trained):
+    other = tmp_path / "other.toml"
+    other.write_text(TINY.read_text().replace("dim = 32", "dim = 64"))
+    before = {p.name: p.stat().st_mtime_ns for p in trained.iterdir()}
+    assert main(["train", str(other), "--out", str(trained), "--resume"]) == 2
+    one_line_error(capsys, "last.pt: resumed checkpoint's model config differs from this run's [model]")
+    assert {p.name: p.stat().st_mtime_ns for p in trained.iterdir()} == before
+
+
 def test_a_checkpoint_on_another_skeleton_says_which_skeletons(tmp_path, capsys):
     assert main(["eval", "--dataset", "cmu", "--root", str(tmp_path), "--checkpoint", "h36m-forecast"]) == 2
     one_line_error(capsys, "this checkpoint's skeleton is h36m-22, the data's is cmu-25")

@@ -392,6 +392,9 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
     # Checkpoints are read before the data, so a bad file fails in a second, not after the loading.
     init_state = _read_initial_weights(cfg.init) if cfg.init else None
     state = read_checkpoint(out / "last.pt", require=RESUME_KEYS, device=device) if resume else None
+    for role, checkpoint in (("init", init_state), ("resumed", state)):
+        if checkpoint is not None:
+            _check_same_model(*checkpoint, cfg.model, role)
     sources = load_sources(cfg, skeleton)
     val = validation_windows(cfg, skeleton)
     torch.manual_seed(cfg.seed)
@@ -550,14 +553,20 @@ def _read_initial_weights(init: str) -> tuple[Path, dict]:
     return read_checkpoint(init, require=("model",), unimask_format=False)
 
 
-def _load_initial_weights(model: UniMaskM, path: Path, state: dict) -> None:
-    """Start from a checkpoint's weights; its model config must equal this run's."""
-    try:  # a checkpoint from before an option existed has that option's default
-        same = ModelConfig(**state.get("model_config", {})) == model.config
+def _check_same_model(path: Path, state: dict, config: ModelConfig, role: str) -> None:
+    """The checkpoint's model config must equal ``config`` (a checkpoint from before an option existed has
+    that option's default)."""
+    try:
+        same = ModelConfig(**state.get("model_config", {})) == config
     except (TypeError, ValueError):
         same = False
     if not same:
-        raise CheckpointError(f"{path}: init checkpoint's model config differs from this run's [model]")
+        raise CheckpointError(f"{path}: {role} checkpoint's model config differs from this run's [model]")
+
+
+def _load_initial_weights(model: UniMaskM, path: Path, state: dict) -> None:
+    """Start from a checkpoint's weights; its model config must equal this run's."""
+    _check_same_model(path, state, model.config, "init")
     try:
         model.load_state_dict(state["model"])
     except (RuntimeError, TypeError, AttributeError) as err:
