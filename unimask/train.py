@@ -15,7 +15,6 @@ import subprocess
 import sys
 import threading
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -420,7 +419,7 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
                  "synthetic_handovers": cfg.data.synthetic_handovers,
                  "train_windows": int(sum(len(s.starts) for s in sources if s is not None))}
     autocast = (torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16) if precision == "bf16"
-                else nullcontext())
+                else contextlib.nullcontext())
     stop_at = cfg.optim.steps if until is None else min(until, cfg.optim.steps)
     bar = tqdm(range(start, stop_at), initial=start, total=cfg.optim.steps, disable=not progress or rank,
                dynamic_ncols=True, unit="step")
