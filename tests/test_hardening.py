@@ -144,6 +144,13 @@ def test_numeric_options_are_range_checked_naming_the_option(capsys, argv, needl
     one_line_error(capsys, needle)
 
 
+def test_eval_options_that_depend_on_the_data_or_checkpoint_are_checked_first(capsys):
+    assert main(["eval", "--joints", "7"]) == 2
+    one_line_error(capsys, "--joints for synthetic must be 32 or 22, got 7")
+    assert main(["eval", "--checkpoint", "h36m-forecast", "--task", "inbetween", "--transition", "40"]) == 2
+    one_line_error(capsys, "--transition 40: h36m-forecast takes 35 frames, so at most 24")
+
+
 @pytest.mark.parametrize("override, needle", [
     ("motion.start_s=nan", "key 'motion.start_s' must be a finite float, got nan"),
     ("motion.position=[nan, 0.0]", "key 'motion.position[0]' must be a finite float, got nan"),

@@ -94,6 +94,9 @@ def _cmd_eval(args) -> None:
         predictors["model"] = model_predictor
         checkpoint_name = model_predictor.checkpoint_name
         t_obs, t_pred = int(model_predictor.meta["t_obs"]), int(model_predictor.meta["t_pred"])
+        if args.task == "inbetween" and t_obs + args.transition + 1 > model_predictor.window:
+            raise UsageError(f"--transition {args.transition}: {args.checkpoint} takes {model_predictor.window} "
+                             f"frames, so at most {model_predictor.window - t_obs - 1}")
     spec = EvalSpec(dataset=args.dataset, task=args.task, occlusion=args.occlusion, completion=args.completion,
                     transition=args.transition, joints=args.joints, seed=args.seed, t_obs=t_obs, t_pred=t_pred,
                     frame=args.frame)

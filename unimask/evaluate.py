@@ -59,6 +59,9 @@ class EvalSpec:
             raise ValueError(f"unknown frame {self.frame!r}; expected benchmark or world")
         if self.t_obs > PROTOCOL_CONTEXT:
             raise ValueError(f"t_obs {self.t_obs} exceeds the protocol context of {PROTOCOL_CONTEXT} frames")
+        allowed = (_FULL_JOINTS[self.dataset], dataset_skeleton(self.dataset).num_predicted)
+        if self.joints is not None and self.frame == "benchmark" and self.joints not in allowed:
+            raise ValueError(f"--joints for {self.dataset} must be {allowed[0]} or {allowed[1]}, got {self.joints}")
 
 
 def dataset_skeleton(dataset: str) -> Skeleton:
