@@ -301,6 +301,22 @@ def test_an_unwritable_output_folder_is_refused_up_front(tmp_path, capsys, train
         locked.chmod(0o700)
 
 
+def test_an_unwritable_folder_is_refused_even_where_the_permission_bits_do_not_say_so(tmp_path, capsys,
+                                                                                       monkeypatch, trained):
+    import tempfile
+
+    def read_only_mount(*args, **kwargs):  # what root meets on a read-only filesystem
+        raise OSError(30, "Read-only file system")
+
+    monkeypatch.setattr(tempfile, "TemporaryFile", read_only_mount)
+    assert main(["curves", str(trained / "best.pt"), "--out", str(tmp_path / "c.png")]) == 2
+    one_line_error(capsys, f"cannot write in {tmp_path} (Read-only file system)")
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(TELEOP)
+    assert sim_main(["run", str(scenario), "--out", str(tmp_path / "o")]) == 2
+    one_line_error(capsys, "--out", "Read-only file system")
+
+
 def test_a_failed_atomic_write_leaves_no_temporary_file(tmp_path):
     def fail(tmp: Path) -> None:
         tmp.write_text("half")
