@@ -73,6 +73,7 @@ def run_scenario(scenario: Scenario, seed: int, out_dir: str | Path, *, video: b
     metrics = {"scenario": scenario.name, "task": scenario.scenario.task, "seed": seed,
                "predictor": scenario.predictor.name, "versions": versions(), **task.metrics()}
     rows = _step_rows(task, records)
+    (out_dir / "metrics.json").unlink(missing_ok=True)  # an earlier run's marker must not vouch for these files
     write_csv(out_dir / "steps.csv", rows)
     write_json(out_dir / "timing.json", _timing(plan_ms, predictor_ms, task.control_hz))
     error_key, label = ("recon_error_m", "reconstruction error (predicted joints)") if is_handover else \

@@ -341,10 +341,12 @@ def test_a_run_writes_its_completion_marker_last(tmp_path, monkeypatch):
     def killed(*args, **kwargs):  # a kill while the plots are written
         raise KeyboardInterrupt
 
+    runner.run_scenario(scenario, 0, tmp_path / "cell", progress=False)  # an earlier, finished run
     monkeypatch.setattr(runner, "plot_run", killed)
     with pytest.raises(KeyboardInterrupt):
         runner.run_scenario(scenario, 0, tmp_path / "cell", progress=False)
     assert (tmp_path / "cell" / "steps.csv").is_file() and not (tmp_path / "cell" / "metrics.json").exists()
+    assert no_temporary_files(tmp_path)
 
 
 def test_a_corrupt_cell_is_reported_by_path_and_run_again(tmp_path):
