@@ -21,9 +21,14 @@ from unimask.data.expmap import DataError, Sequence
 FAST = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-def _write(name: str, data: bytes) -> Path:
-    folder = Path(tempfile.mkdtemp(prefix="unimask-prop-"))
-    path = folder / name
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    """One folder for the module (pytest removes it); each example writes into its own subfolder."""
+    return tmp_path_factory.mktemp("properties")
+
+
+def _write(root: Path, name: str, data: bytes) -> Path:
+    path = Path(tempfile.mkdtemp(dir=root)) / name
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(data)
     return path
@@ -47,8 +52,8 @@ def _text_or_bytes(text_strategy):
 
 @FAST
 @given(_text_or_bytes(_rows(h36m.VALUES_PER_ROW)))
-def test_h36m_rows_parse_or_raise_data_error(data):
-    path = _write("S5/walking_1.txt", data)
+def test_h36m_rows_parse_or_raise_data_error(work, data):
+    path = _write(work, "S5/walking_1.txt", data)
     try:
         sequence = h36m.load_sequence(path)
     except DataError as err:
@@ -59,8 +64,8 @@ def test_h36m_rows_parse_or_raise_data_error(data):
 
 @FAST
 @given(_text_or_bytes(_rows(cmu.VALUES_PER_ROW)))
-def test_cmu_rows_parse_or_raise_data_error(data):
-    path = _write("test/walking/walking_1.txt", data)
+def test_cmu_rows_parse_or_raise_data_error(work, data):
+    path = _write(work, "test/walking/walking_1.txt", data)
     try:
         sequence = cmu.load_sequence(path)
     except DataError as err:
@@ -119,8 +124,8 @@ def _mutated_bvh(draw) -> bytes:
 
 @FAST
 @given(st.one_of(_mutated_bvh(), st.binary(max_size=400), st.text(max_size=200).map(str.encode)))
-def test_bvh_parses_or_raises_bvh_error(data):
-    path = _write("motion.bvh", data)
+def test_bvh_parses_or_raises_bvh_error(work, data):
+    path = _write(work, "motion.bvh", data)
     try:
         motion = read_bvh(path)
     except BVHError as err:
@@ -129,8 +134,8 @@ def test_bvh_parses_or_raises_bvh_error(data):
     assert isinstance(motion, BVHMotion) and np.isfinite(motion.positions()).all()
 
 
-def test_the_unmutated_bvh_reads():
-    assert read_bvh(_write("motion.bvh", _VALID_BVH.encode())).num_frames == 2
+def test_the_unmutated_bvh_reads(work):
+    assert read_bvh(_write(work, "motion.bvh", _VALID_BVH.encode())).num_frames == 2
 
 
 # --- TOML: scenarios and training configs ----------------------------------------------------------------
@@ -177,11 +182,11 @@ def _scenario_sections() -> dict[str, list[str]]:
 
 @FAST
 @given(_tables(_scenario_sections()), st.sampled_from(["teleop", "handover", "juggle", 3]))
-def test_scenario_values_give_a_scenario_or_a_config_error(tables, task):
+def test_scenario_values_give_a_scenario_or_a_config_error(work, tables, task):
     from sim.scenario import Scenario, load_scenario
 
     document = _document({"scenario": {"name": "p", "task": task}, **tables})
-    path = _write("scenario.toml", document.encode())
+    path = _write(work, "scenario.toml", document.encode())
     try:
         scenario, _ = load_scenario(path)
     except ConfigError as err:
@@ -192,10 +197,10 @@ def test_scenario_values_give_a_scenario_or_a_config_error(tables, task):
 
 @FAST
 @given(_text_or_bytes(st.text(max_size=200)))
-def test_arbitrary_scenario_bytes_give_a_config_error(data):
+def test_arbitrary_scenario_bytes_give_a_config_error(work, data):
     from sim.scenario import load_scenario
 
-    path = _write("scenario.toml", data)
+    path = _write(work, "scenario.toml", data)
     with pytest.raises(ConfigError, match=str(path)):
         load_scenario(path)  # no [scenario] name and task: never valid
 
@@ -208,12 +213,12 @@ _TRAIN_SECTIONS = {"": ["name", "preset", "seed", "val_every", "log_every", "che
 
 @FAST
 @given(_tables(_TRAIN_SECTIONS))
-def test_train_config_values_give_a_config_or_a_config_error(tables):
+def test_train_config_values_give_a_config_or_a_config_error(work, tables):
     from unimask.train import TrainConfig, load_train_config
 
     model = tables.get("", {}).pop("model", None)
     document = _document(tables) if model is None else f"model = {_toml(model)}\n" + _document(tables)
-    path = _write("train.toml", document.encode())
+    path = _write(work, "train.toml", document.encode())
     try:
         cfg = load_train_config(path)
     except ConfigError as err:
