@@ -137,6 +137,10 @@ class MjcfSource:
         gripper_gain_scale: factor on the gripper actuator's gain and bias (its stiffness and damping; the position
             it servos to stays), e.g. 20 for Menagerie's Panda, whose gripper squeezes a 5 cm object with about
             1 N per finger where the real hand gives 70 N (a known limit of that file: mujoco_menagerie#9).
+        finger_solref, finger_solimp: contact parameters for the finger geoms (MuJoCo's geom ``solref``
+            (time constant [s], damping ratio) and the first three of ``solimp``); None keeps the file's.
+            Stiffer finger contacts stop a held object creeping out of small pads over a long carry (MuJoCo's
+            soft contacts let a sustained load slip slowly).
     """
 
     path: str
@@ -145,6 +149,8 @@ class MjcfSource:
     mount_pos: tuple[float, float, float] | None = None
     mount_yaw_deg: float = 0.0
     gripper_gain_scale: float = 1.0
+    finger_solref: tuple[float, float] | None = None
+    finger_solimp: tuple[float, float, float] | None = None
 
 
 ARM7 = RobotAdapter("arm7", "arm_base", "ee", ("finger_left", "finger_right"),
@@ -251,22 +257,28 @@ def mjcf_robot(path: str | Path, *, gripper_actuator: str, gripper_open: float, 
                ee_site: str = "", ee_body: str = "", ee_offset_m: Sequence[float] = (0.0, 0.0, 0.0),
                base_body: str = "", finger_bodies: Sequence[str] = (), velocity_limits: Sequence[float] = (),
                mount_pos: Sequence[float] | None = None, mount_yaw_deg: float = 0.0,
-               elliptic_friction: bool = True, gripper_gain_scale: float = 1.0, name: str = "") -> RobotAdapter:
+               elliptic_friction: bool = True, gripper_gain_scale: float = 1.0,
+               finger_solref: Sequence[float] | None = None, finger_solimp: Sequence[float] | None = None,
+               name: str = "") -> RobotAdapter:
     """The adapter of a manipulator loaded from an MJCF file, checked against the file.
 
     Args:
         path: the robot's MJCF file ("~" and environment variables expanded).
         gripper_actuator: the actuator that opens and closes the gripper (a tendon or joint actuator).
-        gripper_open, gripper_closed: its control values for fully open and closed.
+        gripper_open: its control value for fully open.
+        gripper_closed: its control value for closed.
         ee_site: the grasp site between the fingertips, if the file has one; otherwise
         ee_body: the body to put the grasp site on, at ``ee_offset_m`` in that body's frame [m].
         base_body: the robot's base (default: the top body above the end effector).
         finger_bodies: bodies whose collision geoms count as holding an object (default: the bodies of the
             slide joints below the end effector).
         velocity_limits: arm joint velocity limits [rad/s], root first (empty: none; the IK then has none).
-        mount_pos, mount_yaw_deg: the base's world pose; None: the table's "robot_mount" frame.
+        mount_pos: the base's world position [m]; None: the table's "robot_mount" frame.
+        mount_yaw_deg: the base's heading about +z [deg] with ``mount_pos``.
         elliptic_friction: see :class:`RobotAdapter`.
         gripper_gain_scale: see :class:`MjcfSource`.
+        finger_solref: see :class:`MjcfSource`.
+        finger_solimp: see :class:`MjcfSource`.
         name: the robot's name in reports (default: "mjcf:" and the file's stem).
 
     Returns:
@@ -333,7 +345,7 @@ def mjcf_robot(path: str | Path, *, gripper_actuator: str, gripper_open: float, 
         raise ValueError(f"mount_pos must be 3 numbers [m], got {list(mount_pos)}")
     source = MjcfSource(str(file), ee_body, tuple(float(v) for v in ee_offset_m),
                         None if mount_pos is None else tuple(float(v) for v in mount_pos), float(mount_yaw_deg),
-                        float(gripper_gain_scale))
+                        float(gripper_gain_scale), *_contact_parameters(finger_solref, finger_solimp))
 
     def prefixed(part: str) -> str:
         return MJCF_PREFIX + part
@@ -349,6 +361,18 @@ def mjcf_robot(path: str | Path, *, gripper_actuator: str, gripper_open: float, 
 
 
 _ADDED_EE_SITE = "grasp_site"
+
+
+def _contact_parameters(solref, solimp) -> tuple[tuple | None, tuple | None]:
+    """finger_solref / finger_solimp checked: (time constant > 0 [s], damping ratio > 0) and
+    (d0, dwidth in (0, 1), width > 0 [m])."""
+    if solref is not None and (len(solref) != 2 or not all(math.isfinite(v) and v > 0 for v in solref)):
+        raise ValueError(f"finger_solref must be [time constant > 0 s, damping ratio > 0], got {list(solref)}")
+    if solimp is not None and (len(solimp) != 3 or not all(0 < v < 1 for v in solimp[:2])
+                               or not math.isfinite(solimp[2]) or solimp[2] <= 0):
+        raise ValueError(f"finger_solimp must be [d0, dwidth in (0, 1), width > 0 m], got {list(solimp)}")
+    return (None if solref is None else tuple(float(v) for v in solref),
+            None if solimp is None else tuple(float(v) for v in solimp))
 
 
 def _require(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int, key: str, name: str, file: Path) -> int:
@@ -391,6 +415,12 @@ def _attach_mjcf(scene: mujoco.MjSpec, adapter: RobotAdapter) -> None:
         actuator = robot.actuator(adapter.gripper_actuator.removeprefix(MJCF_PREFIX))
         actuator.gainprm = [v * source.gripper_gain_scale for v in actuator.gainprm]
         actuator.biasprm = [v * source.gripper_gain_scale for v in actuator.biasprm]
+    for name in adapter.finger_geoms:
+        geom = robot.geom(name.removeprefix(MJCF_PREFIX))
+        if source.finger_solref is not None:
+            geom.solref = list(source.finger_solref)
+        if source.finger_solimp is not None:
+            geom.solimp = [*source.finger_solimp, *geom.solimp[3:]]
     if source.mount_pos is None:
         frame = next(f for f in scene.frames if f.name == "robot_mount")
     else:

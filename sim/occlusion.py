@@ -317,7 +317,8 @@ class LineOfSight(Stage):
     Reads the current ``data`` (run ``mj_kinematics`` first; :meth:`HumanReplay.set_time` does).
 
     Args:
-        model, data: the compiled scene with the human.
+        model: the compiled scene with the human.
+        data: its state.
         layout: the human in that model (:meth:`HumanLayout.from_model`).
         camera_pos_world: (3,) camera position [m]; settable later through the attribute.
         geomgroup: include flag per geom group (``mjNGROUP`` values of 0 or 1).
@@ -385,8 +386,8 @@ class Camera:
 
     Args:
         name: the camera's name (``steps.csv`` columns ``seen_by_<name>``).
-        pos, target: (3,) position and the point it looks at [m], in the world frame, or in ``body``'s frame
-            when it is mounted.
+        pos: (3,) position [m], in the world frame, or in ``body``'s frame when it is mounted.
+        target: (3,) the point it looks at [m], in the same frame.
         body: the body id it is mounted on (-1: fixed in the world); its geoms do not block its rays.
         fov_deg: (horizontal, vertical) full field of view [deg], each in (0, 180), or None (no limit).
         range_m: (near, far) distances it sees between [m].
@@ -395,7 +396,7 @@ class Camera:
         width_px: image width [pixels].
     """
 
-    def __init__(self, name: str, pos, target, body: int = -1, fov_deg: tuple[float, float] | None = None,
+    def __init__(self, name: str, pos: np.ndarray, target: np.ndarray, body: int = -1, fov_deg: tuple[float, float] | None = None,
                  range_m: tuple[float, float] = (0.0, math.inf), pixel_noise_px: float = 0.0,
                  width_px: int = 640) -> None:
         self.name, self.body = name, int(body)

@@ -154,6 +154,8 @@ class RobotConfig:
     mount_yaw_deg: float = 0.0
     elliptic_friction: bool = True
     gripper_gain_scale: float = 1.0
+    finger_solref: tuple[float, float] | None = None
+    finger_solimp: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.mjcf:

@@ -32,11 +32,12 @@ def per_frame_mpjpe(pred, target) -> np.ndarray:
     return np.linalg.norm(pred - target, axis=-1).mean(-1)
 
 
-def mpjpe_at(pred, target, frames: tuple[int, ...]) -> np.ndarray:
+def mpjpe_at(pred: np.ndarray, target: np.ndarray, frames: tuple[int, ...]) -> np.ndarray:
     """MPJPE *at* the given 1-based future frames (not averaged up to them), averaged over the batch.
 
     Args:
-        pred, target: (N, H, J, 3) predicted future frames.
+        pred: (N, H, J, 3) predicted future frames.
+        target: (N, H, J, 3) the true ones.
         frames: 1-based frame numbers, e.g. (2, 4, 8, 10, 14, 25).
 
     Returns:

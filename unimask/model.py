@@ -401,7 +401,8 @@ class UniMaskM(nn.Module):
         A separate function so that a wrapped model (DDP, autocast) can be scored on its own output.
 
         Args:
-            pred, target: (B, T, J, C).
+            pred: (B, T, J, C) the model's output.
+            target: (B, T, J, C) the truth.
             visible: (B, T, J) bool, True = given to the model.
             loss_on: "hidden" (0 when nothing is hidden) or "all".
             velocity_weight: weight of siMLPe's velocity term, the same error on frame-to-frame differences;

@@ -66,6 +66,7 @@ from sim.tasks.common import (
     make_perceiver,
 )
 from sim.tasks.scene import build_scene
+from unimask.data.synthetic import Clip
 from unimask.skeleton import Skeleton
 
 __all__ = ["OUTCOMES", "HandoverConfig", "HandoverStep", "HandoverTask"]
@@ -197,7 +198,7 @@ class HandoverTask:
         robot: the manipulator and the names of its parts (:class:`sim.assets.RobotAdapter`).
     """
 
-    def __init__(self, clip, skeleton: Skeleton, perception: PerceptionConfig | None = None,
+    def __init__(self, clip: Clip, skeleton: Skeleton, perception: PerceptionConfig | None = None,
                  predictor: str = "h36m-world", config: HandoverConfig | None = None, *,
                  control_hz: float = 25.0, human_position: tuple[float, float] = (0.0, 0.0), seed: int = 0,
                  predictor_params: dict | None = None, robot: RobotAdapter = PANDA) -> None:

@@ -48,6 +48,7 @@ from sim.tasks.common import (
     make_perceiver,
 )
 from sim.tasks.scene import build_scene
+from unimask.data.synthetic import Clip
 from unimask.skeleton import Skeleton, fk
 
 __all__ = ["LIMB_SITES", "TeleopConfig", "TeleopStep", "TeleopTask", "TrunkCompletion"]
@@ -188,7 +189,7 @@ class TeleopTask:
         predictor_params: the baseline predictor's parameters (e.g. ``{"window": 6}`` for lsq-velocity).
     """
 
-    def __init__(self, clip, skeleton: Skeleton, perception: PerceptionConfig | None = None,
+    def __init__(self, clip: Clip, skeleton: Skeleton, perception: PerceptionConfig | None = None,
                  predictor: str = "h36m-world", config: TeleopConfig | None = None, *, control_hz: float = 25.0,
                  human_position: tuple[float, float] = (0.0, 0.0), seed: int = 0,
                  predictor_params: dict | None = None) -> None:
