@@ -82,6 +82,8 @@ def test_a_robot_by_path_hands_over_with_its_gripper_actuator(menagerie_like):
     ({"ee_body": "hand", "base_body": "left_finger"}, "base_body 'left_finger' is not above"),
     ({"ee_body": "hand", "velocity_limits": (1.0, 2.0)}, "velocity_limits has 2 values; the arm has 7 joints"),
     ({"ee_body": "hand", "finger_bodies": ("thumb",)}, "finger_bodies = 'thumb'"),
+    ({"ee_body": "hand", "finger_solref": (0.0, 1.0)}, r"finger_solref must be \[time constant > 0 s"),
+    ({"ee_body": "hand", "finger_solimp": (0.9, 1.2, 0.001)}, r"finger_solimp must be \[d0, dwidth in \(0, 1\)"),
 ])
 def test_a_bad_adapter_names_the_key_and_lists_what_the_file_has(menagerie_like, change, message):
     with pytest.raises(ValueError, match=message):
@@ -108,3 +110,17 @@ def test_menagerie_panda_by_path_loads_with_its_tendon_gripper():
     # the gain scale multiplies stiffness and damping, so the servo's set point is unchanged
     np.testing.assert_allclose(model.actuator("robot/actuator8").biasprm[1:3], [-2000.0, -200.0])
     assert all(model.geom_group[g] == 1 for g in range(model.ngeom) if model.geom(g).name.startswith(MJCF_PREFIX))
+
+
+def test_finger_contact_parameters_reach_only_the_finger_geoms(menagerie_like):
+    plain = mjcf_robot(menagerie_like, ee_body="hand", **GRIPPER)
+    stiff = mjcf_robot(menagerie_like, ee_body="hand", finger_solref=(0.004, 1.0), finger_solimp=(0.98, 0.999, 0.001),
+                       **GRIPPER)
+    (model_plain, _), (model_stiff, _) = _scene(plain), _scene(stiff)
+    fingers = {model_stiff.geom(name).id for name in stiff.finger_geoms}
+    for g in range(model_stiff.ngeom):
+        if g in fingers:
+            np.testing.assert_allclose(model_stiff.geom_solref[g], [0.004, 1.0])
+            np.testing.assert_allclose(model_stiff.geom_solimp[g][:3], [0.98, 0.999, 0.001])
+        else:  # everything else keeps the file's values
+            np.testing.assert_array_equal(model_stiff.geom_solref[g], model_plain.geom_solref[g])
