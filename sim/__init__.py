@@ -36,10 +36,10 @@ def register_envs() -> None:
     on ``import sim``, so ``gymnasium.make("sim:unimask_sim/Handover-v0")`` works in a fresh interpreter)."""
     import gymnasium as gym
 
-    for env_id, entry, steps in (("unimask_sim/Handover-v0", "sim.envs:HandoverEnv", 325),
-                                 ("unimask_sim/Teleop-v0", "sim.envs:TeleopEnv", 250)):
+    for env_id, kind, steps in (("unimask_sim/Handover-v0", "Handover", 325), ("unimask_sim/Teleop-v0", "Teleop", 250)):
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry, max_episode_steps=steps)
+            gym.register(id=env_id, entry_point=f"sim.envs:{kind}Env", max_episode_steps=steps,
+                         vector_entry_point=f"sim.vector:{kind}VectorEnv")
 
 
 _choose_headless_gl()

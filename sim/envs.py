@@ -97,6 +97,10 @@ class _TestbedEnv(gym.Env):
     def _seed_int(self) -> int:
         return int(self.np_random.integers(2**31 - 1))
 
+    def step(self, action):
+        self.act(action)
+        return self.observe(None if self.task.done else self.task.perceive())
+
     def _check_action(self, action) -> np.ndarray:
         action = np.asarray(action, dtype=np.float64)
         if action.shape != self.action_space.shape or not np.isfinite(action).all():
@@ -200,7 +204,8 @@ class HandoverEnv(_TestbedEnv):
         limit = self.config.max_speed_mps / task.control_hz
         return dq * (limit / travel) if travel > limit else dq
 
-    def step(self, action):
+    def act(self, action) -> None:
+        """The action's half of a step: the joint targets and the gripper, then the physics."""
         action = self._check_action(action)
         task = self.task
         lo, hi = self._arm_range.T
@@ -208,8 +213,12 @@ class HandoverEnv(_TestbedEnv):
         ctrl = task.data.ctrl.copy()
         ctrl[self._arm_act] = self._q_target
         task.act(task.arm.with_gripper(ctrl, float((action[7] + 1.0) / 2.0)))
-        if not task.done:
-            self._push(task.perceive())
+
+    def observe(self, percept):
+        """The observation's half: this step's percept (None once the task is over) → the step's result."""
+        task = self.task
+        if percept is not None:
+            self._push(percept)
         potential = self._shaping_potential()
         terms = {"reward_distance": potential - self._potential, "reward_time": -STEP_COST,
                  "reward_outcome": OUTCOME_REWARD.get(task.outcome, 0.0)}
@@ -281,7 +290,8 @@ class TeleopEnv(_TestbedEnv):
         self._push(self.task.perceive())
         return self._get_obs(), {}
 
-    def step(self, action):
+    def act(self, action) -> None:
+        """The action's half of a step: the avatar's joint targets, then the physics."""
         action = self._check_action(action)
         task = self.task
         command = task.avatar.retarget(task.drive_pose(self._percept))  # the pelvis pose comes from retargeting
@@ -289,11 +299,14 @@ class TeleopEnv(_TestbedEnv):
         ctrl = task.data.ctrl.copy()
         ctrl[self._act_ids] = lo + (action + 1.0) / 2.0 * (hi - lo)
         task.act(ctrl, command.pelvis_pos_world, command.pelvis_quat_world, None)
-        record = task._record(self._percept, 0.0)
-        if not task.done:
-            self._push(task.perceive())
-        info = {"tracking_error_m": record.error_m, "reward_tracking": -record.error_m}
-        return self._get_obs(), -record.error_m, False, task.done, info
+        self._error_m = task._record(self._percept, 0.0).error_m
+
+    def observe(self, percept):
+        """The observation's half: this step's percept (None once the clip is over) → the step's result."""
+        if percept is not None:
+            self._push(percept)
+        info = {"tracking_error_m": self._error_m, "reward_tracking": -self._error_m}
+        return self._get_obs(), -self._error_m, False, self.task.done, info
 
 
 def _actuator_of(model, joint_name: str) -> int:

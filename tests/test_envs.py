@@ -147,3 +147,51 @@ def test_sb3_ppo_learns_without_errors():
     model.learn(total_timesteps=128)
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert env.action_space.contains(action.astype(np.float32))
+
+
+@pytest.mark.parametrize("env_id", [HANDOVER, TELEOP])
+def test_batched_vector_env_calls_the_model_once_per_step_and_equals_single_envs(env_id, monkeypatch):
+    """The batched vector env (vector_entry_point) with the shipped model: one predictor call per step for
+    all environments, and each environment's trajectory equals it run alone (the prediction in the
+    observation up to the batched arithmetic's rounding)."""
+    from unimask.online import ModelPredictor
+
+    calls = []
+    original = ModelPredictor.__call__
+    monkeypatch.setattr(ModelPredictor, "__call__", lambda self, x, v: calls.append(x.shape[0]) or original(self, x, v))
+    seeds, steps = [3, 4, 5], 5
+    vector = gym.make_vec(env_id, num_envs=len(seeds), vectorization_mode="vector_entry_point")
+    space = vector.single_action_space
+    rng = np.random.default_rng(1)
+    actions = [rng.uniform(-1, 1, (len(seeds), *space.shape)).astype(space.dtype) for _ in range(steps)]
+    obs, _ = vector.reset(seed=seeds)
+    calls.clear()
+    trace, rewards = [obs], []
+    for action in actions:
+        obs, reward, *_ = vector.step(action)
+        trace.append(obs)
+        rewards.append(reward)
+    assert calls == [len(seeds)] * steps  # one batched call per control step
+    for i, seed in enumerate(seeds):
+        single = gym.make(env_id)
+        obs, _ = single.reset(seed=seed)
+        for k, action in enumerate([None, *actions]):
+            if action is not None:
+                obs, reward, *_ = single.step(action[i])
+                assert reward == rewards[k - 1][i]
+            for key in obs:
+                np.testing.assert_allclose(obs[key], trace[k][key][i], atol=1e-5, rtol=0)
+
+
+def test_batched_vector_env_autoresets_on_the_next_step():
+    vector = gym.make_vec(HANDOVER, num_envs=2, vectorization_mode="vector_entry_point", **FAST)
+    vector.reset(seed=[0, 1])
+    strike = np.tile(np.array([0, 1, 0, 1, 0, 0, 0, 1], np.float32), (2, 1))  # drives both into the human
+    for _ in range(200):
+        obs, reward, terminated, truncated, info = vector.step(strike)
+        if terminated.any():
+            break
+    assert terminated.any() and set(info["outcome"][terminated]) <= {"contact", "drop", "success"}
+    obs, reward, terminated_next, truncated_next, _ = vector.step(strike)
+    assert not terminated_next[terminated].any() and (reward[terminated] == 0).all()  # reset, not stepped
+    assert (obs["time"][terminated] == 0).all()

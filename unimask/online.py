@@ -71,6 +71,14 @@ class Prediction(NamedTuple):
     latency_ms: float
 
 
+def _predictor_key(predictor) -> tuple:
+    """What makes two predictors interchangeable in one batched call: the checkpoint, or the baseline and
+    its parameters."""
+    if isinstance(predictor, ModelPredictor):
+        return ("model", str(predictor.meta.get("path")))
+    return (type(predictor).__name__, tuple(sorted((k, repr(v)) for k, v in vars(predictor).items())))
+
+
 class StreamingPredictor:
     """Observed poses and visibility masks in a ring buffer → reconstruction of now + forecast.
 
@@ -172,25 +180,47 @@ class StreamingPredictor:
 
     def predict(self) -> Prediction:
         """Reconstruction of the latest frame and the forecast of the next ``t_pred`` frames."""
+        return StreamingPredictor.predict_many([self])[0]
+
+    @staticmethod
+    def predict_many(streams: list[StreamingPredictor]) -> list[Prediction]:
+        """:meth:`predict` of several streams with one call of the first one's predictor on the stacked
+        windows (for environments stepped together). The streams must share the predictor kind and window:
+        the same checkpoint (or baseline) with the same frame counts."""
+        if not streams:
+            return []
+        first = streams[0]
+        for stream in streams[1:]:
+            if (stream.t_obs, stream.t_pred, stream.num_joints) != (first.t_obs, first.t_pred, first.num_joints) \
+                    or _predictor_key(stream.predictor) != _predictor_key(first.predictor):
+                raise ValueError("predict_many: the streams differ in predictor or window; batch only alike ones")
+        start = time.perf_counter()
+        windows = [stream._window() for stream in streams]
+        x, vis, origin = (torch.cat(parts) for parts in zip(*windows))
+        out = (first.predictor(x - origin, vis) + origin).numpy()
+        latency = (time.perf_counter() - start) * 1000.0 / len(streams)
+        predictions = []
+        for stream, frames in zip(streams, out):
+            stream.latencies_ms.append(latency)
+            predictions.append(Prediction(frames[stream.t_obs - 1], frames[stream.t_obs:], latency))
+        return predictions
+
+    def _window(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The network's input for now: (1, T, J, 3) poses, (1, T, J) visibility, (1, 1, 1, 3) origin."""
         if self._count == 0:
             raise RuntimeError("predict() before any observe()")
-        start = time.perf_counter()
         poses, visible = self._poses.copy(), self._visible.copy()
         missing = self.t_obs - min(self._count, self.t_obs)
         if missing:  # start-up: too few frames yet; the missing ones are hidden
             visible[:missing] = False
         self._carry_stale(poses, visible)
-        origin = torch.from_numpy(self._reference_origin(poses, visible))
+        origin = torch.from_numpy(self._reference_origin(poses, visible)).view(1, 1, 1, 3)
         window = self.t_obs + self.t_pred
         x = torch.zeros(1, window, self.num_joints, 3, dtype=torch.float64)
         x[0, : self.t_obs] = torch.from_numpy(poses)
         vis = torch.zeros(1, window, self.num_joints, dtype=torch.bool)
         vis[0, : self.t_obs] = torch.from_numpy(visible)
-        out = self.predictor(x - origin, vis)[0] + origin
-        out = out.numpy()
-        latency = (time.perf_counter() - start) * 1000.0
-        self.latencies_ms.append(latency)
-        return Prediction(out[self.t_obs - 1], out[self.t_obs :], latency)
+        return x, vis, origin
 
     def _carry_stale(self, poses: np.ndarray, visible: np.ndarray) -> None:
         """Enter joints hidden for the whole window at their last reading (see the class docstring)."""

@@ -55,6 +55,8 @@ __all__ = [
     "Percept",
     "PerceptionConfig",
     "Perceiver",
+    "Sensed",
+    "perceive_together",
     "build_perception",
     "make_perceiver",
     "make_predictor",
@@ -319,6 +321,16 @@ class OracleTrack:
         return poses[0], poses[1:]
 
 
+class Sensed(NamedTuple):
+    """The sensor's half of a control step (:meth:`Perceiver.sense`), before any prediction."""
+
+    t: float  # control time
+    truth: np.ndarray  # (J, 3) all joints, true, on the predictor's skeleton
+    observation: Observation  # what the sensor reported, NaN where hidden
+    seen_by: dict[str, np.ndarray] | None
+    occlusion_ms: float
+
+
 class Percept(NamedTuple):
     """What perception and prediction made of one control step (world frame, metres, seconds), on the
     predictor's skeleton (J joints; the replayed human's joints mapped onto it when its tree differs)."""
@@ -370,6 +382,10 @@ class Perceiver:
 
     def __call__(self, t: float, truth: np.ndarray) -> Percept:
         """One step from the human's true joints (its own tree's, world frame)."""
+        return self.resolve(self.sense(t, truth))
+
+    def sense(self, t: float, truth: np.ndarray) -> Sensed:
+        """The sensor's half of a step: the observation models, mapped onto the predictor's skeleton."""
         start = time.perf_counter()
         obs = self.pipeline(t, truth)
         seen = None if self.cameras is None else self.cameras.seen_by
@@ -378,19 +394,53 @@ class Perceiver:
             truth, obs = truth[m], Observation(obs.positions[m], obs.visible[m])
             seen = None if seen is None else seen[:, m]
         seen_by = None if seen is None else {c.name: row for c, row in zip(self.cameras.cameras, seen)}
-        mid = time.perf_counter()
-        if self.oracle is not None:
-            now, future = self.oracle(t - self.delay_s)
-            return Percept(t, t - self.delay_s, truth, obs.positions, obs.visible, now, future,
-                           (mid - start) * 1e3, (time.perf_counter() - mid) * 1e3, seen_by)
+        return Sensed(t, truth, obs, seen_by, (time.perf_counter() - start) * 1e3)
+
+    def reading(self, sensed: Sensed) -> tuple[np.ndarray, np.ndarray]:
+        """What the predictor is given: its joints' readings in the skeleton frame (NaN where hidden), and
+        which are visible."""
         p = self.predicted
-        now_skel, future_skel = self.predictor.step(obs.positions[p] @ R_WORLD_FROM_SKEL, obs.visible[p], t)
-        end = time.perf_counter()
+        return sensed.observation.positions[p] @ R_WORLD_FROM_SKEL, sensed.observation.visible[p]
+
+    def resolve(self, sensed: Sensed, prediction: tuple[np.ndarray, np.ndarray, float] | None = None) -> Percept:
+        """The predictor's half: the percept of ``sensed``; ``prediction`` (now, future in the skeleton frame,
+        its cost [ms]) when it was computed elsewhere (a batched call), else this perceiver's predictor runs."""
+        t, obs = sensed.t, sensed.observation
+        if self.oracle is not None:
+            start = time.perf_counter()
+            now, future = self.oracle(t - self.delay_s)
+            return Percept(t, t - self.delay_s, sensed.truth, obs.positions, obs.visible, now, future,
+                           sensed.occlusion_ms, (time.perf_counter() - start) * 1e3, sensed.seen_by)
+        if prediction is None:
+            start = time.perf_counter()
+            now_skel, future_skel = self.predictor.step(*self.reading(sensed), t)
+            prediction = (now_skel, future_skel, (time.perf_counter() - start) * 1e3)
+        now_skel, future_skel, predictor_ms = prediction
         # What the sensor saw stays as seen; the predictor fills in only what it did not see.
+        p = self.predicted
         seen = obs.visible[p]
         now = np.where(seen[:, None], obs.positions[p], now_skel @ R_WORLD_FROM_SKEL.T)
-        return Percept(t, t - self.delay_s, truth, obs.positions, obs.visible, now,
-                       future_skel @ R_WORLD_FROM_SKEL.T, (mid - start) * 1e3, (end - mid) * 1e3, seen_by)
+        return Percept(t, t - self.delay_s, sensed.truth, obs.positions, obs.visible, now,
+                       future_skel @ R_WORLD_FROM_SKEL.T, sensed.occlusion_ms, predictor_ms, sensed.seen_by)
+
+
+def perceive_together(tasks: list) -> list[Percept]:
+    """``task.perceive()`` for several tasks stepped together, with one batched predictor call when their
+    predictors are alike streaming predictors (the same checkpoint or baseline); the percepts equal those
+    of separate calls up to the batched arithmetic's rounding."""
+    sensed = [task.sense() for task in tasks]
+    streams = [task.perceiver.predictor for task in tasks]
+    if len(tasks) > 1 and all(isinstance(s, StreamingPredictor) for s in streams):
+        for task, stream, s in zip(tasks, streams, sensed):
+            stream.observe(*task.perceiver.reading(s), s.t)
+        predictions = StreamingPredictor.predict_many(streams)
+        percepts = [task.perceiver.resolve(s, (p.now, p.future, p.latency_ms))
+                    for task, s, p in zip(tasks, sensed, predictions)]
+    else:
+        percepts = [task.perceiver.resolve(s) for task, s in zip(tasks, sensed)]
+    for task, percept in zip(tasks, percepts):
+        task.accept(percept)
+    return percepts
 
 
 class ForecastLog:

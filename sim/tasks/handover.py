@@ -61,6 +61,7 @@ from sim.tasks.common import (
     ForecastLog,
     Percept,
     PerceptionConfig,
+    Sensed,
     build_perception,
     check_ranges,
     make_perceiver,
@@ -452,6 +453,11 @@ class HandoverTask:
 
     def perceive(self) -> Percept:
         """Pose the human at the current time, move the held object with it, and run perception."""
+        return self.accept(self.perceiver.resolve(self.sense()))
+
+    def sense(self) -> Sensed:
+        """Perception's first half (:func:`sim.tasks.common.perceive_together` batches the second): pose the
+        human, move the held object with it, run the sensor."""
         t = self.step_index * self.dt
         self.replay.set_time(t)
         truth = self.replay.joint_positions_world()
@@ -459,7 +465,10 @@ class HandoverTask:
         if self.human_holds and self._touch_s == 0.0:  # once the robot grips, the human holds the object still
             self.data.mocap_pos[self._holder] = self._object_true
             self.data.mocap_quat[self._holder] = self._facing_robot(self._object_true)
-        percept = self.perceiver(t, truth)
+        return self.perceiver.sense(t, truth)
+
+    def accept(self, percept: Percept) -> Percept:
+        """Log this step's percept (the open-loop forecast error is scored from the log)."""
         self.log.add(percept)
         return percept
 

@@ -43,6 +43,7 @@ from sim.tasks.common import (
     ForecastLog,
     Percept,
     PerceptionConfig,
+    Sensed,
     build_perception,
     check_ranges,
     make_perceiver,
@@ -241,9 +242,17 @@ class TeleopTask:
         return self.step_index >= self.steps_total
 
     def perceive(self) -> Percept:
+        """Pose the human at the current time and run perception."""
+        return self.accept(self.perceiver.resolve(self.sense()))
+
+    def sense(self) -> Sensed:
+        """Perception's first half (:func:`sim.tasks.common.perceive_together` batches the second)."""
         t = self.step_index * self.dt
         self.replay.set_time(t)
-        percept = self.perceiver(t, self.replay.joint_positions_world())
+        return self.perceiver.sense(t, self.replay.joint_positions_world())
+
+    def accept(self, percept: Percept) -> Percept:
+        """Log this step's percept and update the trunk completion with what was seen."""
         self.log.add(percept)
         self.completion.update(percept.observed, percept.visible)
         return percept
