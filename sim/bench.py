@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-__all__ = ["STAGES", "TASK_SCENARIOS", "bench_ik", "bench_task"]
+__all__ = ["STAGES", "TASK_SCENARIOS", "bench_ik", "bench_task", "bench_vector"]
 
 _SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 _HANDOVER = _SCENARIOS / "handover.toml"
@@ -56,6 +56,42 @@ def bench_task(task: str = "handover", predictor: str = "h36m-world", steps: int
             "physics_substeps": current.substeps, "steps": steps, "episodes": seed, "step_ms": step_ms,
             "realtime_factor": round(1000.0 / current.control_hz / step_ms["total"], 2),
             "machine": {**state, "torch_threads": torch.get_num_threads()}}  # threads as the tasks set them
+
+
+def bench_vector(task: str = "handover", num_envs: int = 16, steps: int = 40, predictor: str = "h36m-world") -> dict:
+    """Environment steps per second of the Gymnasium environment, ``num_envs`` of them in the batched vector
+    env (one predictor call per step for all) against one environment alone, the same random actions
+    (seeded) and seeds; each timed after a few warm-up steps, episodes reset as they end."""
+    import gymnasium as gym
+
+    env_id = {"handover": "sim:unimask_sim/Handover-v0", "teleop": "sim:unimask_sim/Teleop-v0"}[task]
+    vector = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", predictor=predictor)
+    single = gym.make(env_id, predictor=predictor)
+    rng = np.random.default_rng(0)
+    space = vector.single_action_space
+    actions = rng.uniform(-0.3, 0.3, (steps + 3, num_envs, *space.shape)).astype(space.dtype)
+    vector.reset(seed=list(range(num_envs)))
+    for a in actions[:3]:
+        vector.step(a)
+    start = time.perf_counter()
+    for a in actions[3:]:
+        vector.step(a)
+    vector_rate = steps * num_envs / (time.perf_counter() - start)
+    single.reset(seed=0)
+    count, start = 0, None
+    for k, a in enumerate(actions.reshape(-1, *space.shape)[: 3 + steps * num_envs // 4]):
+        if k == 3:
+            start = time.perf_counter()
+        _, _, terminated, truncated, _ = single.step(a)
+        count += k >= 3
+        if terminated or truncated:
+            single.reset()
+    single_rate = count / (time.perf_counter() - start)
+    vector.close()
+    single.close()
+    return {"envs": num_envs, "env_steps_per_s": round(vector_rate, 1), "single_env_steps_per_s": round(single_rate, 1),
+            "speedup": round(vector_rate / single_rate, 2), "task": task, "predictor": predictor,
+            "torch_threads": torch.get_num_threads()}
 
 
 def _timed(task):

@@ -57,6 +57,8 @@ def build_parser() -> CliParser:
     be.add_argument("--steps", type=int_option(1), default=250)
     be.add_argument("--threads", type=int_option(1, 1024),
                     help="torch intra-op threads of the control loop (default 1, or $UNIMASK_SIM_TORCH_THREADS)")
+    be.add_argument("--envs", type=int_option(1, 256),
+                    help="also time N Gymnasium environments batched together against one alone ('vector' in the JSON)")
     be.add_argument("--ik", action="store_true", help="time the handover's arm IK instead (default scenario)")
     be.add_argument("--robot", default="panda", choices=("panda", "arm7"), help="with --ik: the robot")
     be.add_argument("--episodes", type=int_option(1), default=5, help="with --ik: episodes timed")
@@ -165,7 +167,7 @@ def _cmd_compare(args) -> None:
 
 
 def _cmd_bench(args) -> None:
-    from sim.bench import bench_ik, bench_task
+    from sim.bench import bench_ik, bench_task, bench_vector
 
     check_output_file(args.json, "--json")
     if args.threads is not None:
@@ -176,6 +178,8 @@ def _cmd_bench(args) -> None:
         result = [bench_ik(args.robot, args.episodes, clearance) for clearance in (0.05, 0.0)]
     else:
         result = bench_task(args.task, args.predictor, args.steps)
+        if args.envs:
+            result["vector"] = bench_vector(args.task, args.envs, predictor=args.predictor)
         if result["machine"]["busy"]:
             print(f"unimask-sim bench: warning: other processes kept {100 * result['machine']['cpu_busy_before']:.0f} "
                   "% of the machine busy; timings are slower and noisier than on an idle machine", file=sys.stderr)

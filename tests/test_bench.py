@@ -60,3 +60,11 @@ def test_the_control_loop_runs_torch_on_one_thread_unless_told(monkeypatch):
     finally:
         scene._one_thread_per_process.cache_clear()
         torch.set_num_threads(before)
+
+
+def test_bench_envs_reports_batched_against_single_throughput(tmp_path):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--predictor", "zero-velocity", "--steps", "5", "--envs", "2", "--json", str(out)]) == 0
+    vector = json.loads(out.read_text())["vector"]
+    assert vector["envs"] == 2 and vector["env_steps_per_s"] > 0 and vector["single_env_steps_per_s"] > 0
+    assert vector["speedup"] == pytest.approx(vector["env_steps_per_s"] / vector["single_env_steps_per_s"], rel=0.02)
