@@ -117,8 +117,12 @@ class _TestbedEnv(gym.Env):
                 self.render_mode = None
                 raise RuntimeError(f"rendering needs an OpenGL context and none could be made ({exc}); set "
                                    "MUJOCO_GL=egl or MUJOCO_GL=osmesa before mujoco is first imported") from None
-        self._renderer.update_scene(self.task.data, camera=self._camera)
+        self._renderer.update_scene(self.task.data, camera=self._view())
         return self._renderer.render()
+
+    def _view(self):
+        """The scene's fixed overview camera (the handover happens in front of the table)."""
+        return "overview"
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -140,8 +144,6 @@ class HandoverEnv(_TestbedEnv):
         flatten: one flat Box observation instead of a Dict.
         render_mode: None or "rgb_array".
     """
-
-    _camera = "overview"
 
     def __init__(self, *, predictor: str = "h36m-world", burst_p: float = 0.3, line_of_sight: bool = True,
                  noise_m: float = 0.005, history: int = 10, include_prediction: bool = True,
@@ -256,7 +258,13 @@ class TeleopEnv(_TestbedEnv):
         render_mode: None or "rgb_array".
     """
 
-    _camera = "overview"
+    def _view(self):
+        """A camera that follows the human (the walk leaves the fixed overview within seconds)."""
+        camera = mujoco.MjvCamera()
+        camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+        camera.trackbodyid = int(self.task.replay.layout.body_ids[0])
+        camera.distance, camera.azimuth, camera.elevation = 4.0, 135.0, -15.0
+        return camera
 
     def __init__(self, *, predictor: str = "h36m-world", motion: str = "walk", latency_s: float = 0.2,
                  burst_p: float = 0.0, noise_m: float = 0.005, history: int = 10, include_prediction: bool = True,

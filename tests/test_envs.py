@@ -195,3 +195,16 @@ def test_batched_vector_env_autoresets_on_the_next_step():
     obs, reward, terminated_next, truncated_next, _ = vector.step(strike)
     assert not terminated_next[terminated].any() and (reward[terminated] == 0).all()  # reset, not stepped
     assert (obs["time"][terminated] == 0).all()
+
+
+def test_rgb_rendering_headless_and_the_teleop_camera_follows_the_walker(offscreen_gl):
+    env = gym.make(TELEOP, render_mode="rgb_array", **FAST)
+    env.reset(seed=0)
+    for _ in range(150):  # ~6 s of walking: far out of the fixed overview camera's frame by now
+        env.step(np.zeros(env.action_space.shape, np.float32))
+    frame = env.render()
+    assert frame.shape == (240, 320, 3)
+    centre = frame[60:200, 100:220].astype(float)
+    # The tracked human is in the middle of the picture: coloured limbs, not just the grey floor.
+    assert (np.abs(centre[..., 0] - centre[..., 2]) > 60).mean() > 0.01
+    env.close()
