@@ -194,7 +194,7 @@ class HandoverEnv(_TestbedEnv):
         return -min(self._distance(), SHAPING_CAP_M)
 
     def _distance(self) -> float:
-        return float(np.linalg.norm(self.task.data.site(self.task.robot.ee_site).xpos - self.task._object_true))
+        return float(np.linalg.norm(self.task.data.site(self.task.robot.ee_site).xpos - self.task.object_true))
 
     def _joint_step(self, velocity_fraction: np.ndarray) -> np.ndarray:
         """The joint targets' change this step: the velocity limits honoured, then the gripper's speed."""
@@ -307,7 +307,7 @@ class TeleopEnv(_TestbedEnv):
         ctrl = task.data.ctrl.copy()
         ctrl[self._act_ids] = lo + (action + 1.0) / 2.0 * (hi - lo)
         task.act(ctrl, command.pelvis_pos_world, command.pelvis_quat_world, None)
-        self._error_m = task._record(self._percept, 0.0).error_m
+        self._error_m = task.record(self._percept).error_m
 
     def observe(self, percept):
         """The observation's half: this step's percept (None once the clip is over) → the step's result."""

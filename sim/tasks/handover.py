@@ -355,6 +355,11 @@ class HandoverTask:
         return self.outcome is not None
 
     @property
+    def object_true(self) -> np.ndarray:
+        """(3,) where the object truly is now [m] (the held point while the human holds it)."""
+        return self._object_true
+
+    @property
     def human_holds(self) -> bool:
         return bool(self.data.eq_active[self._weld])
 

@@ -285,7 +285,7 @@ class TeleopTask:
             # The link has delivered nothing yet: the avatar holds its rest pose (retargeting the empty pose,
             # every keypoint at one point, drove it against its joint limits).
             self.act(*self._rest, None)
-            return self._record(percept, 0.0)
+            return self.record(percept, 0.0)
         start = time.perf_counter()
         command = self.avatar.retarget(self.drive_pose(percept))
         plan_ms = (time.perf_counter() - start) * 1e3
@@ -295,9 +295,11 @@ class TeleopTask:
             self.data.qpos[:], self.data.qvel[:] = command.qpos, 0.0
             mujoco.mj_forward(self.model, self.data)
         self._driven = True
-        return self._record(percept, plan_ms)
+        return self.record(percept, plan_ms)
 
-    def _record(self, percept: Percept, plan_ms: float) -> TeleopStep:
+    def record(self, percept: Percept, plan_ms: float = 0.0) -> TeleopStep:
+        """Score the avatar now against the true human of ``percept`` (after the step's physics) and keep it
+        for the episode's metrics; an environment whose agent drives the avatar calls it once per step."""
         sites = self.data.site_xpos[self._site_ids].copy()
         reference = self.reference(percept.truth)
         self._avatar_track.append(sites)
