@@ -337,7 +337,8 @@ def test_arm_ik_step_equals_mink_with_the_other_dofs_frozen() -> None:
     """The reduced QP (arm dofs only) gives mink's solution with a DofFreezingTask on everything else."""
     import mink
 
-    from sim.retarget import IK_DT, IK_SOLVER, _solve_on_dofs
+    from sim.ik import IK_DT, IK_SOLVER
+    from sim.ik import solve_on_dofs as _solve_on_dofs
 
     model = _scene_with_extra_tree("arm7")
     data = mujoco.MjData(model)
