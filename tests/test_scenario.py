@@ -87,6 +87,15 @@ def test_run_writes_outputs_and_same_seed_gives_identical_metrics(tmp_path):
     assert set(metrics["forecast_held_mm"]) == set(metrics["forecast_mm"])
 
 
+
+def test_the_no_forecast_baseline_is_zero_velocitys_own_forecast(tmp_path):
+    out = tmp_path / "z"
+    assert main(["run", str(SCENARIOS / "handover.toml"), "--set", "predictor.name=zero-velocity",
+                 "--set", "handover.timeout_s=2.0", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["forecast_held_mm"] == metrics["forecast_mm"]  # holding the pose is exactly its forecast
+
+
 def test_teleop_steps_have_per_limb_errors_that_match_the_metrics(tmp_path):
     import csv
 
