@@ -11,6 +11,20 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import pytest
 
 SHARED_DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+SLOW_TESTS = Path(__file__).with_name("slow_tests.txt")
+
+
+def pytest_configure(config) -> None:
+    config.addinivalue_line("markers", "slow: takes a second or more (tests/slow_tests.txt); -m 'not slow' skips them")
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """Mark the tests listed in tests/slow_tests.txt as slow (every parametrisation of each; a file's path
+    alone marks all its tests, for modules whose shared fixtures are the slow part)."""
+    slow = {line.strip() for line in SLOW_TESTS.read_text().splitlines() if line.strip() and not line.startswith("#")}
+    for item in items:
+        if item.nodeid.split("[")[0] in slow or item.nodeid.split("::")[0] in slow:
+            item.add_marker(pytest.mark.slow)
 
 
 def shared_path(*parts: str) -> Path:
