@@ -40,8 +40,9 @@ def build_parser() -> CliParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=CliParser)
 
     ev = sub.add_parser("eval", help="score predictors on a benchmark protocol")
-    ev.add_argument("--dataset", choices=("h36m", "cmu", "synthetic"), default="synthetic",
-                    help="h36m or cmu need --root; synthetic is the built-in motion (default)")
+    ev.add_argument("--dataset", choices=("h36m", "cmu", "synthetic", "lafan1"), default="synthetic",
+                    help="h36m, cmu or lafan1 (BVH inbetweening) need --root; synthetic is the built-in motion "
+                         "(default)")
     ev.add_argument("--root", type=Path, help="dataset folder, e.g. ~/datasets/mocap/h3.6m/dataset")
     ev.add_argument("--predictor", action="append",
                     choices=("zero-velocity", "constant-velocity", "lsq-velocity", "kalman", "interpolation"),
@@ -50,7 +51,8 @@ def build_parser() -> CliParser:
     ev.add_argument("--task", choices=("forecast", "occluded", "completion", "inbetween"), default="forecast")
     ev.add_argument("--occlusion", type=float, default=0.2, help="joint dropout probability (task occluded)")
     ev.add_argument("--completion", type=float, default=0.1, help="fraction of future patches visible")
-    ev.add_argument("--transition", type=int, default=15, help="inbetween transition length [frames]")
+    ev.add_argument("--transition", type=_lengths, default=(15,),
+                    help="inbetween transition length [frames]; lafan1 takes a list, e.g. 5,15,30,45")
     ev.add_argument("--joints", type=int, help="scored joints: 32 or 22 (h36m), 38 or 25 (cmu)")
     ev.add_argument("--seed", type=int, default=0, help="seed of the occlusion/completion masks")
     ev.add_argument("--frame", choices=("benchmark", "world"), default="benchmark",
@@ -86,10 +88,36 @@ def build_parser() -> CliParser:
     return parser
 
 
+def _lengths(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected whole numbers of frames, e.g. 15 or 5,15,30,45") from None
+    return values
+
+
+def _cmd_eval_lafan1(args) -> None:
+    from unimask.lafan1_eval import evaluate_lafan1, format_lafan1
+    from unimask.lafan1_model import load_inbetween
+
+    if args.root is None or args.task != "inbetween":
+        raise UsageError("--dataset lafan1 needs --root DIR (the LaFAN1 BVH folder) and --task inbetween")
+    predictor = None if args.checkpoint is None else load_inbetween(args.checkpoint)
+    result = evaluate_lafan1(args.root, args.transition, predictor)
+    print(format_lafan1(result))
+    if args.json:
+        write_json_atomic(args.json, result)
+        print(f"wrote {args.json}")
+
+
 def _cmd_eval(args) -> None:
     from unimask.baselines import make_baseline
     from unimask.evaluate import EvalSpec, evaluate, format_table, load_test_sequences
 
+    if args.dataset == "lafan1":
+        return _cmd_eval_lafan1(args)
+    if len(args.transition) != 1:
+        raise UsageError(f"--transition: --dataset {args.dataset} takes one length, got {len(args.transition)}")
     if args.dataset in ("h36m", "cmu") and args.root is None:
         raise UsageError(f"--dataset {args.dataset} needs --root DIR (the exp-map release folder)")
     names = args.predictor or ["zero-velocity", "constant-velocity"]
@@ -105,7 +133,7 @@ def _cmd_eval(args) -> None:
         checkpoint_name = model_predictor.checkpoint_name
         t_obs, t_pred = int(model_predictor.meta["t_obs"]), int(model_predictor.meta["t_pred"])
     spec = EvalSpec(dataset=args.dataset, task=args.task, occlusion=args.occlusion, completion=args.completion,
-                    transition=args.transition, joints=args.joints, seed=args.seed, t_obs=t_obs, t_pred=t_pred,
+                    transition=args.transition[0], joints=args.joints, seed=args.seed, t_obs=t_obs, t_pred=t_pred,
                     frame=args.frame)
     sequences = load_test_sequences(args.dataset, args.root, seed=args.seed, frame=args.frame)
     result = evaluate(spec, sequences, predictors)

@@ -34,7 +34,7 @@ from unimask.skeleton import Skeleton, h36m_skeleton
 __all__ = ["DataConfig", "OptimConfig", "TrainConfig", "TrainingStopped", "load_train_config", "train",
            "train_from_cli", "save_checkpoint", "to_toml"]
 
-DATASETS = ("h36m", "synthetic")
+DATASETS = ("h36m", "synthetic", "lafan1")
 FRAMES = ("benchmark", "world")
 
 
@@ -47,8 +47,9 @@ class DataConfig:
     """Where windows come from.
 
     Attributes:
-        dataset: "h36m" (needs ``root``) or "synthetic" (built-in motions only).
-        root: Human3.6M exp-map folder; ``--root`` on the command line overrides it.
+        dataset: "h36m" (needs ``root``), "synthetic" (built-in motions only) or "lafan1" (BVH inbetweening,
+            needs ``root``; trained by :mod:`unimask.lafan1_train`).
+        root: Human3.6M exp-map folder (LaFAN1: the BVH folder); ``--root`` on the command line overrides it.
         frame: "benchmark" (root zeroed) or "world" (positions relative to the last observed root).
         t_pred: predicted frames; the window is ``masks.t_obs + t_pred`` frames.
         stride: frames between consecutive training window starts.
@@ -353,6 +354,11 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
     Raises:
         TrainingStopped: on a non-finite loss.
     """
+    if cfg.data.dataset == "lafan1":  # its own windows, channels and loss
+        from unimask.lafan1_train import train_lafan1
+
+        return train_lafan1(cfg, device=device, precision=precision, resume=resume, command=command,
+                            progress=progress, until=until)
     rank, world = _distributed()
     if device == "cuda":
         device = f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
@@ -496,5 +502,5 @@ def train_from_cli(args) -> None:
     command = "unimask " + " ".join(sys.argv[1:]) if sys.argv and "unimask" in sys.argv[0] else ""
     summary = train(cfg, device=args.device, precision=args.precision, resume=args.resume, command=command,
                     until=args.until)
-    print(f"best validation MPJPE (mean over horizons): {summary['best_val_mean_mm']:.1f} mm; "
-          f"checkpoints in {summary['out']}")
+    print(summary.get("summary") or f"best validation MPJPE (mean over horizons): {summary['best_val_mean_mm']:.1f} "
+                                    f"mm; checkpoints in {summary['out']}")

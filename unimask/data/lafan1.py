@@ -23,7 +23,7 @@ from unimask.rotations import matrix_to_quat, quat_to_matrix
 from unimask.skeleton import Skeleton
 
 __all__ = ["TAKES", "TRAIN_SUBJECTS", "TEST_SUBJECTS", "N_PAST", "Take", "Windows", "read_take", "load_takes",
-           "window_starts", "make_windows", "position_stats", "quat_mul", "remove_quat_discontinuities",
+           "window_starts", "make_windows", "prepare_windows", "position_stats", "quat_mul", "remove_quat_discontinuities",
            "global_pose", "LICENSE"]
 
 # The 77 takes of the distribution ("<action>_<subject>"): the names a folder is checked against.
@@ -182,14 +182,19 @@ def make_windows(takes: list[Take], length: int, offset: int, n_past: int = N_PA
         roots.append(take.root_pos[frames])
     if not sum(c for _, c in counts):
         raise ValueError(f"no take holds more than {length} frames; expected LaFAN1 takes of thousands of frames")
-    local_quat, root_pos = np.concatenate(quats), np.concatenate(roots)
-    centre = root_pos[:, :, [0, 2]].mean(axis=1)  # (N, 2): the window's mean root XZ
+    return prepare_windows(np.concatenate(quats), np.concatenate(roots), takes[0].skeleton, tuple(counts), n_past)
+
+
+def prepare_windows(local_quat: np.ndarray, root_pos: np.ndarray, skeleton: Skeleton,
+                    counts: tuple[tuple[str, int], ...] = (), n_past: int = N_PAST) -> Windows:
+    """Raw window slices (N, T, J, 4) and (N, T, 3) → :class:`Windows`: root XZ centred on the window's
+    mean, facing unified at frame ``n_past - 1``, forward kinematics."""
+    centre = root_pos[:, :, [0, 2]].mean(axis=1)  # (N, 2)
     root_pos = root_pos.copy()
     root_pos[:, :, [0, 2]] -= centre[:, None]
     local_quat, root_pos = _face_x(local_quat, root_pos, n_past - 1)
-    skeleton = takes[0].skeleton
     global_quat, global_pos = global_pose(skeleton, local_quat, root_pos)
-    return Windows(local_quat, root_pos, global_quat, global_pos, skeleton, tuple(counts))
+    return Windows(local_quat, root_pos, global_quat, global_pos, skeleton, counts)
 
 
 def position_stats(windows: Windows) -> tuple[np.ndarray, np.ndarray]:

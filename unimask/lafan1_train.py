@@ -1,0 +1,202 @@
+"""Training on LaFAN1 (``unimask train`` with ``data.dataset = "lafan1"``): the engine of :mod:`unimask.train`
+with LaFAN1 windows, 9 channels per joint (:mod:`unimask.lafan1_model`) and a forward-kinematics loss.
+
+Every step draws 65-frame slices of subjects 1–4 at random starts (a take weighted by its number of
+starts), prepares them exactly as the benchmark's test windows (centred, turned at frame 9), keeps the
+model's first ``window`` frames and masks them with the unified task mix and curriculum of
+:func:`unimask.masks.sample_training_mask`. The loss on the hidden entries is the channels' per-joint L2
+error plus :data:`FK_POSITION_WEIGHT` × the per-joint L2 error of the positions by forward kinematics,
+normalised by the benchmark's L2P statistics (so the loss sees what L2P scores). Validation (monitoring
+only, on subject 1–4 windows: the test subject is never looked at) reports L2P at 15 and 30 frames as a
+ratio to interpolation.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from unimask.checkpoints import save_checkpoint
+from unimask.config import ConfigError
+from unimask.data.lafan1 import (
+    LICENSE,
+    N_PAST,
+    TRAIN_SUBJECTS,
+    Take,
+    Windows,
+    load_takes,
+    make_windows,
+    position_stats,
+    prepare_windows,
+    window_starts,
+)
+from unimask.lafan1_metrics import interpolation, l2p, truth
+from unimask.lafan1_model import CHANNELS, TASK, InbetweenPredictor, features_to_pose, window_features
+from unimask.masks import sample_training_mask
+from unimask.model import UniMaskM
+
+__all__ = ["FK_POSITION_WEIGHT", "SLICE", "WindowSampler", "train_lafan1"]
+
+FK_POSITION_WEIGHT = 1.0
+SLICE = 65  # frames of a benchmark test window: training slices are prepared the same way
+VAL_WINDOWS = 256
+VAL_TRANSITIONS = (15, 30)
+
+
+class WindowSampler:
+    """Random 65-frame slices of the training takes, prepared as benchmark windows."""
+
+    def __init__(self, takes: list[Take], stride: int) -> None:
+        self.takes = takes
+        self.starts = [window_starts(t.num_frames, SLICE, stride) for t in takes]
+        sizes = np.array([len(s) for s in self.starts], dtype=np.float64)
+        if not sizes.sum():
+            raise ConfigError(f"no LaFAN1 training take holds more than {SLICE} frames")
+        self.cumulative = np.cumsum(sizes) / sizes.sum()
+
+    @property
+    def num_windows(self) -> int:
+        return int(sum(len(s) for s in self.starts))
+
+    def sample(self, batch: int, gen: torch.Generator) -> Windows:
+        u = torch.rand(batch, generator=gen, dtype=torch.float64).numpy()
+        v = torch.rand(batch, generator=gen, dtype=torch.float64).numpy()
+        take_of = np.minimum(np.searchsorted(self.cumulative, u, side="right"), len(self.takes) - 1)
+        quats, roots = [], []
+        for k, r in zip(take_of, v):
+            start = self.starts[k][int(r * len(self.starts[k]))]
+            quats.append(self.takes[k].local_quat[start:start + SLICE])
+            roots.append(self.takes[k].root_pos[start:start + SLICE])
+        return prepare_windows(np.stack(quats), np.stack(roots), self.takes[0].skeleton)
+
+
+def _batch(windows: Windows, window: int) -> torch.Tensor:
+    f = slice(0, window)
+    return torch.from_numpy(window_features(windows.global_quat[:, f], windows.global_pos[:, f]))
+
+
+def lafan1_loss(model: UniMaskM, pred: torch.Tensor, x: torch.Tensor, visible: torch.Tensor,
+                x_std: torch.Tensor) -> torch.Tensor:
+    """Channel error plus the normalised forward-kinematics position error, on the hidden entries."""
+    loss = UniMaskM.loss(pred, x, visible, "hidden")
+    _, pos_pred = features_to_pose(pred, model.skeleton)
+    err = torch.linalg.vector_norm((pos_pred - x[..., :3]) / x_std, dim=-1)  # (B, T, J)
+    hidden = (~visible).to(err.dtype)
+    return loss + FK_POSITION_WEIGHT * (err * hidden).sum() / hidden.sum().clamp(min=1.0)
+
+
+def validate(predictor: InbetweenPredictor, val: Windows, x_mean: np.ndarray, x_std: np.ndarray) -> list[float]:
+    """L2P of the model over L2P of interpolation at :data:`VAL_TRANSITIONS` (monitoring windows)."""
+    predictor.model.eval()
+    ratios = []
+    for n in VAL_TRANSITIONS:
+        true = truth(val, n)
+        ours = l2p(predictor(val, n).global_pos, true.global_pos, x_mean, x_std)
+        ratios.append(ours / l2p(interpolation(val, n).global_pos, true.global_pos, x_mean, x_std))
+    predictor.model.train()
+    return ratios
+
+
+def _data(cfg) -> tuple[list[Take], np.ndarray, np.ndarray, Windows]:
+    if not cfg.data.root:
+        raise ConfigError("data.root is empty: pass --root DIR or set data.root to the LaFAN1 BVH folder")
+    takes = load_takes(cfg.data.root, TRAIN_SUBJECTS)
+    x_mean, x_std = position_stats(make_windows(takes, 50, 20))  # the benchmark's statistics
+    val = make_windows(takes, SLICE, 40)
+    pick = np.random.RandomState(cfg.seed).permutation(len(val))[:VAL_WINDOWS]
+    val = Windows(val.local_quat[pick], val.root_pos[pick], val.global_quat[pick], val.global_pos[pick],
+                  val.skeleton, ())
+    return takes, x_mean, x_std, val
+
+
+def _check_config(cfg) -> None:
+    if cfg.model.channels != CHANNELS:
+        raise ConfigError(f"LaFAN1 training needs model.channels = {CHANNELS} (position + 6D), got "
+                          f"{cfg.model.channels}")
+    if cfg.masks.t_past != N_PAST or cfg.window > SLICE:
+        raise ConfigError(f"LaFAN1 inbetweening needs masks.t_past = {N_PAST} and a window of at most {SLICE} "
+                          f"frames, got t_past {cfg.masks.t_past} and window {cfg.window}")
+
+
+def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: bool = False, command: str = "",
+                 progress: bool = True, until: int | None = None) -> dict:
+    """Run (or resume) a LaFAN1 training; the same contract as :func:`unimask.train.train`."""
+    from unimask.train import TrainingStopped, _hardware, _lr_factor, _step_generator, checkpoint_payload, to_toml
+
+    if precision != "fp32":
+        raise ConfigError("LaFAN1 training runs in fp32 only")
+    _check_config(cfg)
+    takes, x_mean, x_std, val = _data(cfg)
+    sampler = WindowSampler(takes, cfg.data.stride)
+    skeleton = takes[0].skeleton
+    torch.manual_seed(cfg.seed)
+    model = UniMaskM(cfg.model, skeleton)
+    stats_x = _batch(sampler.sample(4096, torch.Generator().manual_seed(cfg.seed)), cfg.window).flatten(0, 1)
+    model.set_normalisation(stats_x.mean(0), stats_x.std(0).clamp(min=1e-3))
+    model.to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+    std_t = torch.as_tensor(x_std.reshape(-1, 3), dtype=torch.float32, device=device)  # (J, 3)
+    out = cfg.out_dir
+    history: dict[str, list] = {"step": [], "loss": [], "lr": [], "val_step": [], "val_l2p_ratio": []}
+    start, best = 0, float("inf")
+    if resume:
+        state = torch.load(out / "last.pt", map_location=device, weights_only=True)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        start, best, history = state["step"], state["best_val"], state["history"]
+    counts = [(t.name, t.num_frames) for t in takes]
+    data_desc = {"dataset": "lafan1", "train_subjects": list(TRAIN_SUBJECTS), "train_takes": counts,
+                 "train_frames": int(sum(c for _, c in counts)), "licence": LICENSE,
+                 "windows": f"{SLICE}-frame slices at random starts (stride {cfg.data.stride}), centred, facing "
+                            f"unified at frame {N_PAST - 1}; the model reads the first {cfg.window}",
+                 "channels": "per joint: global position [m] (3) + global rotation 6D (6)",
+                 "l2p_mean": x_mean.tolist(), "l2p_std": x_std.tolist()}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.toml").write_text(to_toml(cfg))
+    stop = cfg.optim.steps if until is None else min(until, cfg.optim.steps)
+    bar = tqdm(range(start, stop), initial=start, total=cfg.optim.steps, disable=not progress, unit="step")
+    t_start = time.perf_counter()
+    for step in bar:
+        lr = cfg.optim.lr * _lr_factor(step, cfg.optim)
+        for group in opt.param_groups:
+            group["lr"] = lr
+        gen = _step_generator(cfg.seed, step, 0)
+        x = _batch(sampler.sample(cfg.optim.batch_size, gen), cfg.window)
+        visible = sample_training_mask(len(x), cfg.window, skeleton.partition(cfg.model.partition), step,
+                                       cfg.optim.steps, cfg.masks, generator=gen).visible
+        torch.manual_seed(cfg.seed * 7919 + step * 31)  # dropout, reproducible on resume
+        x, visible = x.to(device), visible.to(device)
+        loss = lafan1_loss(model, model(x, visible), x, visible, std_t)
+        if not math.isfinite(loss.item()):
+            raise TrainingStopped(f"non-finite loss ({loss.item()}) at step {step}; lower optim.lr or check the data")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
+        opt.step()
+        if step % cfg.log_every == 0:
+            history["step"].append(step)
+            history["loss"].append(loss.item())
+            history["lr"].append(lr)
+            bar.set_postfix(loss=f"{loss.item():.4f}", lr=f"{lr:.2e}")
+        if (step + 1) % cfg.val_every == 0 or step == stop - 1:
+            ratios = validate(InbetweenPredictor(model), val, x_mean, x_std)
+            history["val_step"].append(step + 1)
+            history["val_l2p_ratio"].append([round(r, 4) for r in ratios])
+            meta = {"task": TASK, "fps": 30.0, "frame": "lafan1-window", "t_obs": N_PAST, "data": data_desc,
+                    "train_command": command, "step": step + 1, "hardware": _hardware(device, 1),
+                    "val_l2p_ratio_to_interpolation": dict(zip(map(str, VAL_TRANSITIONS), ratios)),
+                    "history": history}
+            payload = checkpoint_payload(model, cfg, skeleton, meta)
+            best = min(best, float(np.mean(ratios)))
+            save_checkpoint(out / "last.pt", {**payload, "optimizer": opt.state_dict(), "best_val": best})
+            save_checkpoint(out / "final.pt", payload)  # the weights at this step, without optimiser state
+            bar.write(f"step {step + 1}: L2P / interpolation at {VAL_TRANSITIONS} frames (training subjects) "
+                      f"{np.round(ratios, 3).tolist()}")
+    wall = time.perf_counter() - t_start
+    return {"best_val_mean_mm": best, "history": history, "wall_s": wall, "out": str(out),
+            "summary": f"L2P / interpolation on training-subject windows: {best:.3f} (mean over "
+                       f"{VAL_TRANSITIONS} frames); checkpoints in {out}"}
