@@ -148,7 +148,7 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         start, best, history = state["step"], state["best_val"], state["history"]
-    counts = [(t.name, t.num_frames) for t in takes]
+    counts = [[t.name, t.num_frames] for t in takes]
     data_desc = {"dataset": "lafan1", "train_subjects": list(TRAIN_SUBJECTS), "train_takes": counts,
                  "train_frames": int(sum(c for _, c in counts)), "licence": LICENSE,
                  "windows": f"{SLICE}-frame slices at random starts (stride {cfg.data.stride}), centred, facing "
