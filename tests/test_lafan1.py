@@ -212,7 +212,7 @@ def test_training_smoke_run_writes_a_self_describing_checkpoint(lafan_folder, tm
 
     text = (Path(__file__).parents[1] / "configs" / "lafan1-inbetween.toml").read_text()
     config = tmp_path / "tiny.toml"
-    config.write_text(text.replace("steps = 5000", "steps = 2").replace("batch_size = 32", "batch_size = 4")
+    config.write_text(text.replace("steps = 5500", "steps = 2").replace("batch_size = 32", "batch_size = 4")
                       .replace("dim = 128", "dim = 32"))
     cfg = load_train_config(config)
     import dataclasses

@@ -4,8 +4,8 @@ with LaFAN1 windows, 9 channels per joint (:mod:`unimask.lafan1_model`) and a fo
 Every step draws 65-frame slices of subjects 1–4 at random starts (a take weighted by its number of
 starts), prepares them exactly as the benchmark's test windows (centred, turned at frame 9), keeps the
 model's first ``window`` frames and masks them with the unified task mix and curriculum of
-:func:`unimask.masks.sample_training_mask`. The loss on the hidden entries is the channels' per-joint L2
-error plus :data:`FK_POSITION_WEIGHT` × the per-joint L2 error of the positions by forward kinematics,
+:func:`unimask.masks.sample_training_mask`. The loss on the hidden entries (an inbetweening window's transition only,
+:func:`scored_entries`) is the channels' per-joint L2 error plus :data:`FK_POSITION_WEIGHT` × the per-joint L2 error of the positions by forward kinematics,
 normalised by the benchmark's L2P statistics (so the loss sees what L2P scores). Validation (monitoring
 only, on subject 1–4 windows: the test subject is never looked at) reports L2P at 15 and 30 frames as a
 ratio to interpolation.
@@ -36,10 +36,10 @@ from unimask.data.lafan1 import (
 )
 from unimask.lafan1_metrics import interpolation, l2p, truth
 from unimask.lafan1_model import CHANNELS, TASK, InbetweenPredictor, features_to_pose, window_features
-from unimask.masks import sample_training_mask
+from unimask.masks import TASKS, sample_training_mask
 from unimask.model import UniMaskM
 
-__all__ = ["FK_POSITION_WEIGHT", "SLICE", "WindowSampler", "train_lafan1"]
+__all__ = ["FK_POSITION_WEIGHT", "SLICE", "WindowSampler", "lafan1_loss", "scored_entries", "train_lafan1"]
 
 FK_POSITION_WEIGHT = 1.0
 SLICE = 65  # frames of a benchmark test window: training slices are prepared the same way
@@ -79,14 +79,26 @@ def _batch(windows: Windows, window: int) -> torch.Tensor:
     return torch.from_numpy(window_features(windows.global_quat[:, f], windows.global_pos[:, f]))
 
 
-def lafan1_loss(model: UniMaskM, pred: torch.Tensor, x: torch.Tensor, visible: torch.Tensor,
-                x_std: torch.Tensor) -> torch.Tensor:
-    """Channel error plus the normalised forward-kinematics position error, on the hidden entries."""
-    loss = UniMaskM.loss(pred, x, visible, "hidden")
+def scored_entries(visible: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+    """(B, T, J) bool: the hidden entries the loss scores. An inbetweening window scores its transition only
+    (the frames before its keyframe, the last frame with a visible joint): the frames after the keyframe are
+    hidden but no part of the task, and would otherwise outnumber a short transition's frames."""
+    frame = torch.arange(visible.shape[1], device=visible.device)
+    keyframe = torch.where(visible.any(-1), frame, 0).amax(1)  # (B,)
+    inbetween = (task == TASKS.index("inbetween")).unsqueeze(1)
+    return ~visible & ((frame < keyframe.unsqueeze(1)) | ~inbetween).unsqueeze(-1)
+
+
+def lafan1_loss(model: UniMaskM, pred: torch.Tensor, x: torch.Tensor, scored: torch.Tensor,
+                x_std: torch.Tensor, optim=None) -> torch.Tensor:
+    """Channel error (with ``optim``'s velocity term and horizon weighting) plus the normalised
+    forward-kinematics position error, on the ``scored`` entries (B, T, J)."""
+    extra = {} if optim is None else {"velocity_weight": optim.velocity_weight, "horizon_power": optim.horizon_power}
+    loss = UniMaskM.loss(pred, x, ~scored, "hidden", **extra)
     _, pos_pred = features_to_pose(pred, model.skeleton)
     err = torch.linalg.vector_norm((pos_pred - x[..., :3]) / x_std, dim=-1)  # (B, T, J)
-    hidden = (~visible).to(err.dtype)
-    return loss + FK_POSITION_WEIGHT * (err * hidden).sum() / hidden.sum().clamp(min=1.0)
+    weight = scored.to(err.dtype)
+    return loss + FK_POSITION_WEIGHT * (err * weight).sum() / weight.sum().clamp(min=1.0)
 
 
 def validate(predictor: InbetweenPredictor, val: Windows, x_mean: np.ndarray, x_std: np.ndarray) -> list[float]:
@@ -166,11 +178,12 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
             group["lr"] = lr
         gen = _step_generator(cfg.seed, step, 0)
         x = _batch(sampler.sample(cfg.optim.batch_size, gen), cfg.window)
-        visible = sample_training_mask(len(x), cfg.window, skeleton.partition(cfg.model.partition), step,
-                                       cfg.optim.steps, cfg.masks, generator=gen).visible
+        mask = sample_training_mask(len(x), cfg.window, skeleton.partition(cfg.model.partition), step,
+                                    cfg.optim.steps, cfg.masks, generator=gen)
         torch.manual_seed(cfg.seed * 7919 + step * 31)  # dropout, reproducible on resume
-        x, visible = x.to(device), visible.to(device)
-        loss = lafan1_loss(model, model(x, visible), x, visible, std_t)
+        x, visible = x.to(device), mask.visible.to(device)
+        loss = lafan1_loss(model, model(x, visible), x, scored_entries(visible, mask.task.to(device)), std_t,
+                           cfg.optim)
         if not math.isfinite(loss.item()):
             raise TrainingStopped(f"non-finite loss ({loss.item()}) at step {step}; lower optim.lr or check the data")
         opt.zero_grad(set_to_none=True)
