@@ -238,3 +238,14 @@ def test_real_test_takes_give_the_documented_windows():
     assert w.global_pos.shape[2] == 22
     expected = {"fallAndGetUp1_subject5": 125, "ground1_subject5": 117, "obstacles1_subject5": 134}  # DATA.md's three
     assert {name: count for name, count in w.counts if name in expected} == expected
+
+
+def test_an_inbetweening_window_scores_its_transition_only():
+    from unimask.lafan1_train import scored_entries
+    from unimask.masks import TASKS, forecast_mask, inbetween_mask
+
+    visible = torch.cat([inbetween_mask(1, 10, 5, 2, window=30), forecast_mask(1, 10, 20, 2)])
+    task = torch.tensor([TASKS.index("inbetween"), TASKS.index("forecast")])
+    scored = scored_entries(visible, task)
+    assert scored[0, :, 0].nonzero().flatten().tolist() == list(range(10, 15))  # not the 14 frames after frame 15
+    assert scored[1, :, 0].nonzero().flatten().tolist() == list(range(10, 30))
