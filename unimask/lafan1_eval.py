@@ -18,7 +18,7 @@ import torch
 from unimask.data.lafan1 import N_PAST, TEST_SUBJECTS, TRAIN_SUBJECTS, Windows, load_takes, make_windows, position_stats
 from unimask.lafan1_metrics import interpolation, score, truth, zero_velocity
 
-__all__ = ["TEST_WINDOW", "TEST_OFFSET", "PUBLISHED", "evaluate_lafan1", "time_batch1", "format_lafan1"]
+__all__ = ["TEST_WINDOW", "TEST_OFFSET", "PUBLISHED", "evaluate_lafan1", "time_batch1", "format_lafan1", "markdown_table"]
 
 TEST_WINDOW, TEST_OFFSET = 65, 40
 STATS_WINDOW, STATS_OFFSET = 50, 20
@@ -106,4 +106,29 @@ def format_lafan1(result: dict) -> str:
     if "time_ms_batch1" in result["rows"].get("model", {}):
         lines.append(f"model: {result['rows']['model']['time_ms_batch1']:.2f} ms per window at batch 1 "
                      f"({torch.get_num_threads()} torch thread(s))")
+    return "\n".join(lines)
+
+
+def markdown_table(result: dict) -> str:
+    """The result beside the published rows, each cell "value (ratio to that table's interpolation)"."""
+    ns = result["transitions"]
+    cols = [PUBLISHED_TRANSITIONS.index(n) if n in PUBLISHED_TRANSITIONS else None for n in ns]
+    lines = ["| method | metric | " + " | ".join(f"{n} frames" for n in ns) + " |",
+             "|---|---|" + "---|" * len(ns)]
+
+    def cells(row, interp, metric):
+        out = []
+        for v, i in zip(row[metric], interp[metric]):
+            digits = 4 if metric == "NPSS" else 2
+            out.append("—" if v is None or i is None else f"{v:.{digits}f} ({v / i:.2f})")
+        return out
+
+    interp = result["rows"]["interpolation"]
+    for metric in ("L2Q", "L2P", "NPSS"):
+        for name, row in result["rows"].items():
+            lines.append(f"| {name} (here) | {metric} | " + " | ".join(cells(row, interp, metric)) + " |")
+        pub_interp = {m: [None if c is None else PUBLISHED["interpolation"][m][c] for c in cols] for m in interp}
+        for name, row in PUBLISHED.items():
+            picked = {m: [None if c is None else row[m][c] for c in cols] for m in row}
+            lines.append(f"| {name} (published) | {metric} | " + " | ".join(cells(picked, pub_interp, metric)) + " |")
     return "\n".join(lines)
