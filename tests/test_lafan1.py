@@ -227,7 +227,12 @@ def test_training_smoke_run_writes_a_self_describing_checkpoint(lafan_folder, tm
     assert state["fps"] == 30.0 and state["task"] == "lafan1-inbetween" and "optimizer" not in state
     assert state["data"]["train_takes"] == [["ground1_subject1", 220], ["walk4_subject1", 180]]
     assert np.isfinite(summary["best_val_mean_mm"])
-    assert load_inbetween(tmp_path / "run" / "final.pt").window == 56
+    first = load_inbetween(tmp_path / "run" / "final.pt")
+    assert first.window == 56
+    tuned = dataclasses.replace(cfg, out=str(tmp_path / "ft"), init=str(tmp_path / "run" / "final.pt"), seed=1)
+    with pytest.warns(UserWarning, match="missing"):
+        train(tuned, progress=False, until=1)  # fine-tuning starts from the run's weights and normalisation
+    assert torch.equal(load_inbetween(tmp_path / "ft" / "final.pt").model.data_std, first.model.data_std)
 
 
 @pytest.mark.skipif(not LAFAN1_ROOT.is_dir(), reason=f"{LAFAN1_ROOT} (LaFAN1 BVH files) is absent")

@@ -119,7 +119,7 @@ def _data(cfg) -> tuple[list[Take], np.ndarray, np.ndarray, Windows]:
     takes = load_takes(cfg.data.root, TRAIN_SUBJECTS)
     x_mean, x_std = position_stats(make_windows(takes, 50, 20))  # the benchmark's statistics
     val = make_windows(takes, SLICE, 40)
-    pick = np.random.RandomState(cfg.seed).permutation(len(val))[:VAL_WINDOWS]
+    pick = np.random.RandomState(0).permutation(len(val))[:VAL_WINDOWS]  # one monitoring set for every run
     val = Windows(val.local_quat[pick], val.root_pos[pick], val.global_quat[pick], val.global_pos[pick],
                   val.skeleton, ())
     return takes, x_mean, x_std, val
@@ -137,7 +137,15 @@ def _check_config(cfg) -> None:
 def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: bool = False, command: str = "",
                  progress: bool = True, until: int | None = None) -> dict:
     """Run (or resume) a LaFAN1 training; the same contract as :func:`unimask.train.train`."""
-    from unimask.train import TrainingStopped, _hardware, _lr_factor, _step_generator, checkpoint_payload, to_toml
+    from unimask.train import (
+        TrainingStopped,
+        _hardware,
+        _load_initial_weights,
+        _lr_factor,
+        _step_generator,
+        checkpoint_payload,
+        to_toml,
+    )
 
     if precision != "fp32":
         raise ConfigError("LaFAN1 training runs in fp32 only")
@@ -147,8 +155,11 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
     skeleton = takes[0].skeleton
     torch.manual_seed(cfg.seed)
     model = UniMaskM(cfg.model, skeleton)
-    stats_x = _batch(sampler.sample(4096, torch.Generator().manual_seed(cfg.seed)), cfg.window).flatten(0, 1)
-    model.set_normalisation(stats_x.mean(0), stats_x.std(0).clamp(min=1e-3))
+    if cfg.init:  # fine-tuning: the same architecture's weights and normalisation
+        _load_initial_weights(model, cfg.init)
+    else:
+        stats_x = _batch(sampler.sample(4096, torch.Generator().manual_seed(cfg.seed)), cfg.window).flatten(0, 1)
+        model.set_normalisation(stats_x.mean(0), stats_x.std(0).clamp(min=1e-3))
     model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     std_t = torch.as_tensor(x_std.reshape(-1, 3), dtype=torch.float32, device=device)  # (J, 3)
@@ -161,7 +172,7 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
         opt.load_state_dict(state["optimizer"])
         start, best, history = state["step"], state["best_val"], state["history"]
     counts = [[t.name, t.num_frames] for t in takes]
-    data_desc = {"dataset": "lafan1", "train_subjects": list(TRAIN_SUBJECTS), "train_takes": counts,
+    data_desc = {"dataset": "lafan1", "init": cfg.init, "train_subjects": list(TRAIN_SUBJECTS), "train_takes": counts,
                  "train_frames": int(sum(c for _, c in counts)), "licence": LICENSE,
                  "windows": f"{SLICE}-frame slices at random starts (stride {cfg.data.stride}), centred, facing "
                             f"unified at frame {N_PAST - 1}; the model reads the first {cfg.window}",
