@@ -80,8 +80,8 @@ class RobotAdapter:
         robot: the robot in :func:`load_scene_spec`.
         base_body: the body at the robot's base (its subtree is the robot: safety, contacts, line of sight).
         ee_site: the grasp point between the fingers, the IK target.
-        finger_geoms: the geoms whose contact with an object counts as holding it.
-        finger_joints: the slide joints of the fingers (their mean opening is reported).
+        finger_geoms: the geoms whose contact with an object counts as holding it; the gap between two
+            fingers' geoms is the gripper's opening, whatever moves the fingers (slides or a hinge linkage).
         velocity_limits: the arm joints' velocity limits [rad/s], root first (empty: none declared).
         elliptic_friction: simulate with MuJoCo's elliptic friction cone and ``impratio`` = 10, its advice for
             grasping (without it, heavy objects creep through the Panda's pads); arm7 keeps the pyramidal cone
@@ -96,7 +96,6 @@ class RobotAdapter:
     base_body: str
     ee_site: str
     finger_geoms: tuple[str, ...]
-    finger_joints: tuple[str, ...]
     velocity_limits: tuple[float, ...] = ()
     elliptic_friction: bool = False
     gripper_actuator: str = ""
@@ -108,7 +107,6 @@ class RobotAdapter:
         kinds = (("base_body", mujoco.mjtObj.mjOBJ_BODY, model.nbody, (self.base_body,)),
                  ("ee_site", mujoco.mjtObj.mjOBJ_SITE, model.nsite, (self.ee_site,)),
                  ("finger_geoms", mujoco.mjtObj.mjOBJ_GEOM, model.ngeom, self.finger_geoms),
-                 ("finger_joints", mujoco.mjtObj.mjOBJ_JOINT, model.njnt, self.finger_joints),
                  ("gripper_actuator", mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu,
                   (self.gripper_actuator,) if self.gripper_actuator else ()))
         for key, obj, count, names in kinds:
@@ -153,10 +151,8 @@ class MjcfSource:
     finger_solimp: tuple[float, float, float] | None = None
 
 
-ARM7 = RobotAdapter("arm7", "arm_base", "ee", ("finger_left", "finger_right"),
-                    ("finger_left_joint", "finger_right_joint"))
-PANDA = RobotAdapter("panda", "link0", "grasp", ("left_finger_pad", "right_finger_pad"),
-                     ("finger_joint1", "finger_joint2"), velocity_limits=tuple(v for _, v, _ in PANDA_LIMITS),
+ARM7 = RobotAdapter("arm7", "arm_base", "ee", ("finger_left", "finger_right"))
+PANDA = RobotAdapter("panda", "link0", "grasp", ("left_finger_pad", "right_finger_pad"), velocity_limits=tuple(v for _, v, _ in PANDA_LIMITS),
                      elliptic_friction=True)
 ROBOT_ADAPTERS = {"arm7": ARM7, "panda": PANDA}
 DEFAULT_ROBOT = "panda"  # the handover's robot when a scenario names none
@@ -270,8 +266,9 @@ def mjcf_robot(path: str | Path, *, gripper_actuator: str, gripper_open: float, 
         ee_site: the grasp site between the fingertips, if the file has one; otherwise
         ee_body: the body to put the grasp site on, at ``ee_offset_m`` in that body's frame [m].
         base_body: the robot's base (default: the top body above the end effector).
-        finger_bodies: bodies whose collision geoms count as holding an object (default: the bodies of the
-            slide joints below the end effector).
+        finger_bodies: bodies whose collision geoms count as holding an object, at least two (default: the
+            bodies of the slide joints below the end effector; a hinge-linkage gripper such as a Robotiq or
+            an xArm gripper names its two finger bodies).
         velocity_limits: arm joint velocity limits [rad/s], root first (empty: none; the IK then has none).
         mount_pos: the base's world position [m]; None: the table's "robot_mount" frame.
         mount_yaw_deg: the base's heading about +z [deg] with ``mount_pos``.
@@ -326,12 +323,10 @@ def mjcf_robot(path: str | Path, *, gripper_actuator: str, gripper_open: float, 
         raise ValueError(f"base_body {base_body!r} is not above the end effector's body "
                          f"{model.body(ee_body_id).name!r}; bodies on that path: "
                          f"{', '.join(model.body(b).name for b in reversed(chain))}")
-    slides = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE
-              and ee_body_id in _ancestors(model, int(model.jnt_bodyid[j]))]
-    if not slides:
-        raise ValueError(f"no finger slide joints below {model.body(ee_body_id).name!r} in {file}")
     fingers = [_require(model, mujoco.mjtObj.mjOBJ_BODY, model.nbody, "finger_bodies", b, file) for b in finger_bodies] \
-        or sorted({int(model.jnt_bodyid[j]) for j in slides})
+        or _slide_fingers(model, ee_body_id, file)
+    if len(set(fingers)) < 2:
+        raise ValueError(f"finger_bodies must name at least two bodies, got {list(finger_bodies)}")
     finger_geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] in fingers
                     and (model.geom_contype[g] or model.geom_conaffinity[g])]
     if not finger_geoms:
@@ -354,13 +349,22 @@ def mjcf_robot(path: str | Path, *, gripper_actuator: str, gripper_open: float, 
         robot=name or f"mjcf:{file.stem}", base_body=prefixed(model.body(base).name),
         ee_site=prefixed(ee_site or _ADDED_EE_SITE),
         finger_geoms=tuple(prefixed(model.geom(g).name) for g in finger_geoms),
-        finger_joints=tuple(prefixed(model.joint(j).name) for j in slides),
         velocity_limits=tuple(float(v) for v in velocity_limits), elliptic_friction=elliptic_friction,
         gripper_actuator=prefixed(gripper_actuator), gripper_ctrl=(float(gripper_open), float(gripper_closed)),
         source=source)
 
 
 _ADDED_EE_SITE = "grasp_site"
+
+
+def _slide_fingers(model: mujoco.MjModel, ee_body: int, file: Path) -> list[int]:
+    """The bodies of the slide joints below the end effector (a parallel gripper's fingers)."""
+    slides = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE
+              and ee_body in _ancestors(model, int(model.jnt_bodyid[j]))]
+    if not slides:
+        raise ValueError(f"no finger slide joints below {model.body(ee_body).name!r} in {file}; name the finger "
+                         "bodies with finger_bodies (a hinge-linkage gripper)")
+    return sorted({int(model.jnt_bodyid[j]) for j in slides})
 
 
 def _contact_parameters(solref, solimp) -> tuple[tuple | None, tuple | None]:

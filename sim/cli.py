@@ -113,7 +113,7 @@ def _cmd_run(args) -> None:
 
 def _cmd_sweep(args) -> None:
     from sim.report import write_text
-    from sim.runner import run_sweep, summary_markdown
+    from sim.runner import check_resumable, run_sweep, summary_markdown
     from sim.scenario import load_scenario, scenario_toml
 
     sets = parse_sets(args.set)
@@ -126,6 +126,7 @@ def _cmd_sweep(args) -> None:
                          "in every cell; change the grid instead (--set 'sweep.grid={...}')")
     out = args.out or Path("runs") / f"{scenario.name}-sweep"
     check_output_dir(out, "--out")
+    check_resumable(data, str(args.scenario), out)  # before anything in it is rewritten
     write_text(out / "command.txt", args.command_line + "\n")
     write_text(out / "scenario.toml", scenario_toml(scenario, comment="the sweep's scenario, --set applied; "
                                                     "each cell's own is in cells/*/seed_*/scenario.toml"))

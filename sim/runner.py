@@ -211,6 +211,7 @@ def run_sweep(data: dict, source: str, out_dir: str | Path, *, workers: int = 1,
     for overrides, _ in cells:
         parse_scenario(data, source, overrides)  # every grid value checked before anything runs
     out_dir = Path(out_dir)
+    check_resumable(data, source, out_dir)
     todo = [(o, s) for o, s in cells if read_cell(out_dir / "cells" / cell_name(o, s)) is None]
     root = None if data_root is None else str(data_root)
     jobs = [(data, source, o, s, str(out_dir / "cells" / cell_name(o, s)), root) for o, s in todo]
@@ -229,6 +230,45 @@ def run_sweep(data: dict, source: str, out_dir: str | Path, *, workers: int = 1,
                 _done(bar, on_cell, futures[future])
     bar.close()
     return aggregate_sweep(scenario, out_dir)
+
+
+def check_resumable(data: dict, source: str, out_dir: str | Path) -> None:
+    """Raise ValueError when a finished cell in ``out_dir`` ran another scenario than this sweep's cell of
+    the same name would (``[sweep]`` aside, so adding seeds resumes): skipping it would mix episodes of two
+    scenarios in one table. Cells from before scenario.toml was recorded cannot be checked and are kept."""
+    import tomllib
+
+    scenario, _ = parse_scenario(data, source)
+    for overrides, seed in sweep_cells(scenario):
+        cell = Path(out_dir) / "cells" / cell_name(overrides, seed)
+        recorded = cell / "scenario.toml"
+        if not recorded.is_file() or read_cell(cell) is None:
+            continue
+        expected = tomllib.loads(scenario_toml(parse_scenario(data, source, overrides)[0], seed))
+        try:
+            found = tomllib.loads(recorded.read_text())
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as err:
+            raise ValueError(f"{recorded}: unreadable ({str(err).splitlines()[0]}); delete the cell to run it "
+                             "again") from None
+        difference = _first_difference({k: v for k, v in expected.items() if k != "sweep"},
+                                        {k: v for k, v in found.items() if k != "sweep"})
+        if difference:
+            raise ValueError(f"{cell}: finished with another scenario ({difference}); sweep into a new --out, "
+                             f"or delete {out_dir} to run it again")
+
+
+def _first_difference(expected: dict, found: dict, prefix: str = "") -> str:
+    """The first key whose value differs between two TOML tables, described; "" when they are equal."""
+    for key in sorted(set(expected) | set(found)):
+        name = f"{prefix}{key}"
+        a, b = expected.get(key), found.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            inner = _first_difference(a, b, f"{name}.")
+            if inner:
+                return inner
+        elif a != b:
+            return f"{name} is {b!r} there, {a!r} here"
+    return ""
 
 
 def _done(bar, on_cell, job) -> None:

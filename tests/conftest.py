@@ -55,3 +55,20 @@ def offscreen_gl() -> None:
         mujoco.Renderer(model, 16, 16).close()
     except Exception as err:  # noqa: BLE001 - any GL failure means: no offscreen rendering here
         pytest.skip(f"no offscreen OpenGL (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {err}")
+
+
+@pytest.fixture
+def skip_without_robot_file():
+    """A function that skips the test when a shipped scenario runs a robot or avatar file that is not on
+    this machine (a fresh clone has none; each scenario's header says where to get its file)."""
+    return _skip_without_robot_file
+
+
+def _skip_without_robot_file(scenario_path: Path) -> None:
+    import tomllib
+
+    data = tomllib.loads(Path(scenario_path).read_text())
+    robot_file = data.get("robot", {}).get("mjcf") or data.get("teleop", {}).get("avatar_mjcf")
+    if robot_file and not Path(os.path.expandvars(robot_file)).expanduser().is_file():
+        pytest.skip(f"{Path(scenario_path).name} runs the robot file {robot_file}, absent here (see the scenario's "
+                    "comments)")

@@ -46,7 +46,7 @@ def test_a_robot_by_path_is_normalised_and_prefixed(menagerie_like):
     colliding = [g for g in robot if model.geom_contype[g] or model.geom_conaffinity[g]]
     assert colliding and all(model.geom_conaffinity[g] & 2 for g in colliding)  # touches the human (contype 2)
     assert all(model.geom(g).name for g in robot)  # unnamed geoms got their body's name
-    assert adapter.finger_joints == ("robot/finger_joint1", "robot/finger_joint2")
+    assert adapter.finger_geoms and all(g.startswith("robot/") for g in adapter.finger_geoms)
     # A ray from above onto the second link hits the robot with the line-of-sight group filter.
     mujoco.mj_resetDataKeyframe(model, data, 0)
     mujoco.mj_forward(model, data)
@@ -124,3 +124,54 @@ def test_finger_contact_parameters_reach_only_the_finger_geoms(menagerie_like):
             np.testing.assert_allclose(model_stiff.geom_solimp[g][:3], [0.98, 0.999, 0.001])
         else:  # everything else keeps the file's values
             np.testing.assert_array_equal(model_stiff.geom_solref[g], model_plain.geom_solref[g])
+
+
+@pytest.fixture
+def hinge_fingered(menagerie_like) -> Path:
+    """The Menagerie-style Panda with its finger slides turned into hinges 20 cm above the fingers, which
+    swing the pads apart almost parallel, as a linkage gripper's do; none of its joints is a slide."""
+    text = menagerie_like.read_text()
+    for joint, axis in (("finger_joint1", "1 0 0"), ("finger_joint2", "-1 0 0")):
+        text = re.sub(rf'<joint name="{joint}" type="slide" range="0 0.04"([^>]*) axis="[^"]*"/>',
+                      rf'<joint name="{joint}" type="hinge" range="0 0.6"\1 axis="{axis}" pos="0 0 0.2"/>', text)
+    text = text.replace('ctrlrange="0 0.04"', 'ctrlrange="0 0.6"')
+    assert 'type="slide"' not in text
+    path = menagerie_like.with_name("panda_hinge_fingers.xml")
+    path.write_text(text)
+    return path
+
+
+def test_a_hinge_linkage_gripper_names_its_fingers(hinge_fingered):
+    with pytest.raises(ValueError, match="no finger slide joints below 'hand'.*name the finger bodies with "
+                                         "finger_bodies"):
+        mjcf_robot(hinge_fingered, ee_body="hand", **GRIPPER)
+    with pytest.raises(ValueError, match="finger_bodies must name at least two bodies"):
+        mjcf_robot(hinge_fingered, ee_body="hand", finger_bodies=("left_finger",), **GRIPPER)
+    adapter = mjcf_robot(hinge_fingered, ee_body="hand", finger_bodies=("left_finger", "right_finger"), **GRIPPER)
+    assert adapter.finger_geoms == ("robot/left_finger_pad", "robot/right_finger_pad")
+
+
+@pytest.mark.parametrize("fingers", ["slides", "hinges"])
+def test_the_gripper_opening_is_the_gap_between_the_fingers(menagerie_like, hinge_fingered, fingers):
+    """The opening is read off the finger geometry, so a slide gripper and a hinge linkage report alike:
+    the built-in Panda's pads are 8 mm apart when closed and each slide adds its travel."""
+    from sim.tasks.common import PerceptionConfig
+    from sim.tasks.handover import HandoverConfig, HandoverTask
+    from unimask.data.synthetic import reach_handover
+
+    path = menagerie_like if fingers == "slides" else hinge_fingered
+    adapter = mjcf_robot(path, ee_body="hand", finger_bodies=("left_finger", "right_finger"), **GRIPPER)
+    clip = reach_handover(seed=0)
+    task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle", HandoverConfig(),
+                        robot=adapter)
+    gaps = []
+    for q in (0.0, 0.03):
+        for joint in ("robot/finger_joint1", "robot/finger_joint2"):
+            task.data.qpos[task.model.jnt_qposadr[task.model.joint(joint).id]] = q
+        mujoco.mj_forward(task.model, task.data)
+        gaps.append(task.finger_gap())
+    assert gaps[0] == pytest.approx(0.008, abs=1e-6)
+    if fingers == "slides":
+        assert gaps[1] == pytest.approx(0.068, abs=1e-6)
+    else:  # 0.03 rad about hinges 0.2 m above the pads' 5.5 cm tops: each inner edge 4.35 mm outwards
+        assert gaps[1] == pytest.approx(0.008 + 2 * 0.145 * np.sin(0.03), abs=2e-4)

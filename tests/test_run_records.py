@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import tomllib
 
 from sim.scenario import load_scenario, parse_scenario, scenario_toml
@@ -17,12 +18,13 @@ def _sim(*args, cwd):
     return subprocess.run([sys.executable, "-m", "sim.cli", *args], capture_output=True, text=True, cwd=cwd)
 
 
-def test_every_shipped_scenario_round_trips_through_its_resolved_toml():
-    for path in sorted((ROOT / "scenarios").glob("*.toml")):
-        scenario, _ = load_scenario(path)
-        again, _ = parse_scenario(tomllib.loads(scenario_toml(scenario, seed=7)), "resolved")
-        assert again.scenario.seed == 7
-        assert again == load_scenario(path, {"scenario.seed": 7})[0], path.name
+@pytest.mark.parametrize("path", sorted((ROOT / "scenarios").glob("*.toml")), ids=lambda p: p.name)
+def test_every_shipped_scenario_round_trips_through_its_resolved_toml(path, skip_without_robot_file):
+    skip_without_robot_file(path)
+    scenario, _ = load_scenario(path)
+    again, _ = parse_scenario(tomllib.loads(scenario_toml(scenario, seed=7)), "resolved")
+    assert again.scenario.seed == 7
+    assert again == load_scenario(path, {"scenario.seed": 7})[0], path.name
 
 
 def test_a_run_with_overrides_gets_its_own_folder_and_its_scenario_repeats_it(tmp_path):
@@ -61,3 +63,20 @@ def test_sweep_keys_can_be_set_and_a_shadowed_override_is_refused(tmp_path):
     shadowed = _sim("sweep", HANDOVER, "--set", "predictor.name=kalman", "--out", str(tmp_path / "sw2"), cwd=tmp_path)
     assert shadowed.returncode == 2 and "--set predictor.name: the sweep's grid sets it" in shadowed.stderr
     assert not (tmp_path / "sw2").exists()
+
+
+
+def test_a_sweep_refuses_to_resume_cells_of_another_scenario(tmp_path):
+    """Finished cells are skipped on a rerun, so a cell run with another scenario would slip its episode
+    into the new table: the sweep stops first, naming the cell and the key, and rewrites nothing."""
+    out = str(tmp_path / "sw")
+    quick = ("--set", "sweep.seeds=1", "--set", "sweep.grid={}", "--set", "handover.timeout_s=1", "--out", out)
+    assert _sim("sweep", HANDOVER, *quick, cwd=tmp_path).returncode == 0
+    record = (tmp_path / "sw" / "scenario.toml").read_text()
+    changed = _sim("sweep", HANDOVER, *quick, "--set", "perception.noise_m=0.01", cwd=tmp_path)
+    assert changed.returncode == 2 and changed.stderr.count("\n") == 1
+    assert "seed_0000: finished with another scenario (perception.noise_m is 0.005 there, 0.01 here)" in changed.stderr
+    assert (tmp_path / "sw" / "scenario.toml").read_text() == record
+    more = _sim("sweep", HANDOVER, *quick, "--set", "sweep.seeds=2", cwd=tmp_path)  # more seeds resume
+    assert more.returncode == 0, more.stderr
+    assert "ran 1 episodes" in more.stdout

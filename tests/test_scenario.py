@@ -1,7 +1,6 @@
 """Scenarios: strict validation with clear errors, byte-identical metrics per seed, outputs, resumable sweeps."""
 
 import json
-import os
 import re
 from pathlib import Path
 
@@ -11,18 +10,15 @@ import pytest
 from sim.cli import main
 from sim.runner import cell_name, run_sweep
 from sim.scenario import load_scenario, parse_scenario
-from unimask.config import ConfigError, load_toml
+from unimask.config import ConfigError
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 BASE = {"scenario": {"name": "t", "task": "handover"}, "perception": {"line_of_sight": False}}
 
 
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.name)
-def test_shipped_scenarios_validate(path):
-    data = load_toml(path)
-    robot_file = data.get("robot", {}).get("mjcf") or data.get("teleop", {}).get("avatar_mjcf")
-    if robot_file and not Path(os.path.expandvars(robot_file)).expanduser().is_file():
-        pytest.skip(f"{path.name} runs the robot file {robot_file}, absent here (see the scenario's comments)")
+def test_shipped_scenarios_validate(path, skip_without_robot_file):
+    skip_without_robot_file(path)
     scenario, _ = load_scenario(path)
     assert scenario.name == path.stem
 

@@ -75,6 +75,7 @@ __all__ = ["OUTCOMES", "HandoverConfig", "HandoverStep", "HandoverTask"]
 OUTCOMES = ("success", "contact", "drop", "timeout")
 OBJECT_SHAPES = ("cylinder", "box", "capsule")
 _UP = np.array([0.0, 0.0, 1.0])
+FINGER_GAP_LIMIT_M = 0.2  # farther finger gaps read as this (mj_geomDistance stops searching there)
 
 
 @dataclass(frozen=True)
@@ -172,7 +173,7 @@ class HandoverStep(NamedTuple):
     object_estimate: np.ndarray  # (3,) from the reconstruction
     target: np.ndarray  # (3,) end-effector target
     ee: np.ndarray  # (3,) after the physics steps
-    gripper: float  # finger opening [m], mean of both
+    gripper: float  # opening [m]: the gap between the fingers
     fingers_on_object: int  # 0, 1 or 2
     human_holds: bool
     human_contacts: int
@@ -230,7 +231,9 @@ class HandoverTask:
         # finger geom → its finger (body): a finger may have several collision geoms (Menagerie's pads)
         self._finger_of_geom = {self.model.geom(name).id: int(self.model.geom(name).bodyid[0])
                                 for name in robot.finger_geoms}
-        self._finger_qadr = [self.model.jnt_qposadr[self.model.joint(name).id] for name in robot.finger_joints]
+        # the geom pairs between different fingers: their nearest distance is the gripper's opening
+        self._finger_pairs = [(a, b) for a in self._finger_of_geom for b in self._finger_of_geom
+                              if self._finger_of_geom[a] < self._finger_of_geom[b]]
         self._weld = self.model.equality("handover_grip").id
         self._holder = self.model.body_mocapid[self.model.body("handover_holder").id]
         self._object_qadr = self.model.jnt_qposadr[self.model.body_jntadr[self._object_body]]
@@ -498,7 +501,7 @@ class HandoverTask:
         return HandoverStep(
             percept.t, self.phase, percept, self._object_true.copy(),
             self.object_point(percept.now, self._predicted_joints), command.target_pos_world,
-            self.data.site(self.robot.ee_site).xpos.copy(), float(np.mean(self.data.qpos[self._finger_qadr])),
+            self.data.site(self.robot.ee_site).xpos.copy(), self.finger_gap(),
             self._fingers_on_object(), self.human_holds, self._human_contact_count, plan_ms, target.copy(),
             self.safety.distance)
 
@@ -513,8 +516,16 @@ class HandoverTask:
                     touching.add(self._finger_of_geom[int(geom)])
         return len(touching)
 
+    def finger_gap(self) -> float:
+        """The gripper's opening: the nearest distance between two fingers' geoms [m] (negative when they
+        press into each other), measured on the geometry so slides and hinge linkages read alike."""
+        limit = FINGER_GAP_LIMIT_M
+        return min(mujoco.mj_geomDistance(self.model, self.data, a, b, limit, None) for a, b in self._finger_pairs)
+
     def _fingers_shut(self) -> bool:
-        return bool(np.all(self.data.qpos[self._finger_qadr] < 0.1 * self.config.object_radius_m))
+        """Closed on nothing: the fingers nearer each other than half the object's width, which a held
+        object would not let them come."""
+        return self.finger_gap() < self.config.object_radius_m
 
     def _object_touches_robot(self) -> bool:
         return any({int(c.geom1), int(c.geom2)} & self._robot_geom_set and self._object_geom in (c.geom1, c.geom2)
