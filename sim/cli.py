@@ -44,9 +44,14 @@ def build_parser() -> CliParser:
     sw.add_argument("--data-root", type=Path)
     sw.add_argument("--seeds", type=int_option(1, 10000), help="episodes per grid point (default: the scenario's sweep.seeds)")
     sw.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
-    co = sub.add_parser("compare", help="paired-by-seed differences of every predictor in a sweep against a baseline")
-    co.add_argument("sweep_dir", type=Path, help="a finished sweep's folder (with episodes.csv)")
-    co.add_argument("--baseline", required=True, help="the predictor the others are compared against")
+    co = sub.add_parser("compare", help="paired-by-seed differences of every predictor in a sweep against a baseline "
+                                        "predictor, or against the same predictor in another sweep")
+    co.add_argument("sweep_dir", type=Path, help="a finished sweep's folder (or its episodes.csv)")
+    baseline = co.add_mutually_exclusive_group(required=True)
+    baseline.add_argument("--baseline", help="the predictor the others are compared against")
+    baseline.add_argument("--against", type=Path,
+                          help="another sweep's folder or episodes.csv (another robot, scenario or code version): "
+                               "each predictor against itself there, on the seeds both ran")
     co.add_argument("--metrics", nargs="+", help="only these metrics in the printed table (JSON has all)")
     co.add_argument("--json", type=Path, help="write the comparison here")
     be = sub.add_parser("bench", help="median cost per control step of each stage of a task, and the real-time factor")
@@ -150,13 +155,13 @@ def _cmd_compare(args) -> None:
     from sim.runner import compare_sweep
 
     check_output_file(args.json, "--json")
-    result = compare_sweep(args.sweep_dir, args.baseline)
+    result = compare_sweep(args.sweep_dir, args.baseline, against=args.against)
     shown = args.metrics or [m for m in _COMPARE_DEFAULT if m in result["metrics"]]
     for metric in shown:
         if metric not in result["metrics"]:
             raise ValueError(f"--metrics {metric!r}: not a metric of {result['episodes']}; "
                              f"metrics: {', '.join(result['metrics'])}")
-        print(f"{metric} (minus {args.baseline}, paired by seed, 95 % bootstrap interval)")
+        print(f"{metric} (minus {result['baseline']}, paired by seed, 95 % bootstrap interval)")
         for name, d in result["metrics"][metric].items():
             lo, hi = d["ci95"]
             interval = "n/a" if lo is None else f"{lo:+.4f} … {hi:+.4f}"

@@ -452,49 +452,74 @@ def summary_markdown(summary: list[dict], task: str, grid: list[str]) -> str:
 # --- paired comparisons ---------------------------------------------------------------------------------
 
 
-def compare_sweep(out_dir: str | Path, baseline: str) -> dict:
-    """Paired-by-seed differences of every predictor against ``baseline`` in a finished sweep's episodes.csv.
+def compare_sweep(out_dir: str | Path, baseline: str | None = None, *, against: str | Path | None = None) -> dict:
+    """Paired-by-seed differences in a finished sweep's episodes: every predictor against the predictor
+    ``baseline`` of the same sweep, or (``against``) every predictor against the same predictor in another
+    sweep (another robot, scenario or code version), on the seeds both ran.
 
-    Episodes are paired when they share the seed and every other grid value; a predictor is keyed by its
-    name, followed by ``@section.key=value`` for the other grid values when the grid has more than the predictor.
-    Returns ``{"baseline", "metrics": {metric: {predictor: {"diff_mean", "ci95": [lo, hi], "n"}}}}``.
+    ``out_dir`` and ``against`` are sweep folders or their episodes.csv files. Episodes are paired when they
+    share the seed and every other grid value; a predictor is keyed by its name, followed by
+    ``@section.key=value`` for the other grid values when the grid has more than the predictor.
+    Returns ``{"baseline", "episodes", "metrics": {metric: {predictor: {"diff_mean", "ci95": [lo, hi], "n",
+    "lower", "higher"}}}}``.
     """
+    if (baseline is None) == (against is None):
+        raise ValueError("compare against either a predictor of the sweep (--baseline) or another sweep (--against)")
+    path, rows = _episode_rows(out_dir)
+    if against is None:
+        names = sorted({r["predictor"] for r in rows})
+        if baseline not in names:
+            raise ValueError(f"--baseline {baseline!r} is not in {path}; its predictors: {', '.join(names)}")
+        base_path, base_rows = path, rows
+    else:
+        base_path, base_rows = _episode_rows(against)
+    context_keys = [k for k in rows[0] if "." in k and k.split(".")[0] in SECTIONS and k not in _FIXED
+                    and k != "predictor.name" and (against is None or k in base_rows[0])]
+    metrics = [k for k in rows[0] if k not in _FIXED and k not in context_keys and k not in _NOT_METRICS
+               and k not in _SUCCESS_ONLY and k in base_rows[0] and any(_number(r[k]) is not None for r in rows)]
+
+    def by_key(table: list[dict]) -> dict[tuple, dict[int, dict]]:
+        grouped: dict[tuple, dict[int, dict]] = {}
+        for r in table:
+            grouped.setdefault((r["predictor"], *(r.get(k, "") for k in context_keys)), {})[int(r["seed"])] = r
+        return grouped
+
+    episodes, base_episodes = by_key(rows), by_key(base_rows)
+    result: dict[str, dict] = {}
+    for metric in (["success"] if "success" in rows[0] else []) + metrics:
+        table = {}
+        for (name, *context), runs in sorted(episodes.items()):
+            if name == baseline:
+                continue
+            base = base_episodes.get((baseline or name, *context), {})
+            label = name + "".join(f" @{k}={v}" for k, v in zip(context_keys, context))
+            table[label] = paired_diff({s: _number(e[metric]) for s, e in runs.items()},
+                                       {s: _number(e[metric]) for s, e in base.items()})
+        result[metric] = table
+    return {"baseline": baseline or f"the same predictor in {base_path}", "episodes": str(path),
+            "metrics": result}
+
+
+_FIXED = {"seed", "predictor", "predictor.name", "scenario", "task", "outcome", "first_contact"}
+
+
+def _episode_rows(sweep: str | Path) -> tuple[Path, list[dict]]:
+    """A finished sweep's episodes (its folder or its episodes.csv): (the file, its rows)."""
     import csv
     import io
 
     from unimask.fileio import read_text
 
-    path = Path(out_dir) / "episodes.csv"
+    path = Path(sweep)
+    path = path / "episodes.csv" if path.is_dir() or path.suffix != ".csv" else path
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file; run `unimask-sim sweep` into {out_dir} first")
+        raise FileNotFoundError(f"{path}: no such file; run `unimask-sim sweep` into {path.parent} first")
     rows = list(csv.DictReader(io.StringIO(read_text(path, "CSV file"), newline="")))
     missing = [c for c in ("predictor", "seed") if not rows or c not in rows[0]]
     if missing:
         raise ValueError(f"{path}: no episodes with column(s) {', '.join(missing)}; expected the episodes.csv "
                          "of `unimask-sim sweep`")
-    names = sorted({r["predictor"] for r in rows})
-    if baseline not in names:
-        raise ValueError(f"--baseline {baseline!r} is not in {path}; its predictors: {', '.join(names)}")
-    fixed = {"seed", "predictor", "predictor.name", "scenario", "task", "outcome", "first_contact"}
-    context_keys = [k for k in rows[0] if "." in k and k.split(".")[0] in SECTIONS and k not in fixed
-                    and k != "predictor.name"]
-    metrics = [k for k in rows[0] if k not in fixed and k not in context_keys and k not in _NOT_METRICS
-               and k not in _SUCCESS_ONLY and any(_number(r[k]) is not None for r in rows)]
-    by_key: dict[tuple, dict[int, dict]] = {}
-    for r in rows:
-        by_key.setdefault((r["predictor"], *(r[k] for k in context_keys)), {})[int(r["seed"])] = r
-    result: dict[str, dict] = {}
-    for metric in (["success"] if "success" in rows[0] else []) + metrics:
-        table = {}
-        for (name, *context), episodes in sorted(by_key.items()):
-            if name == baseline:
-                continue
-            base = by_key.get((baseline, *context), {})
-            label = name + "".join(f" @{k}={v}" for k, v in zip(context_keys, context))
-            table[label] = paired_diff({s: _number(e[metric]) for s, e in episodes.items()},
-                                       {s: _number(e[metric]) for s, e in base.items()})
-        result[metric] = table
-    return {"baseline": baseline, "episodes": str(path), "metrics": result}
+    return path, rows
 
 
 def _number(text: str) -> float | None:

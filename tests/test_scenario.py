@@ -208,6 +208,19 @@ def test_compare_pairs_by_seed_and_the_cli_writes_json(tmp_path, capsys):
     assert sim_main(["compare", str(tmp_path), "--baseline", "kalman"]) == 2
     assert "'kalman' is not in" in capsys.readouterr().err
     assert sim_main(["compare", str(tmp_path / "nothing"), "--baseline", "oracle"]) == 2
+    # --against: each predictor against itself in another sweep (here the same episodes, every time 1 s
+    # later and seed 2 missing), paired on the seeds both ran
+    later = [",".join(r[:col] + [str(float(r[col]) + 1.0)] + r[col + 1:]) for r in rows if int(r[seed]) != 2]
+    other = tmp_path / "other_episodes.csv"
+    other.write_text("\n".join([episodes[0], *later]) + "\n")
+    across = compare_sweep(tmp_path, against=other)["metrics"]["time_to_handover_restricted_s"]
+    assert set(across) == {"zero-velocity", "oracle", "oracle-now"}
+    assert all(d["n"] == 2 and abs(d["diff_mean"] + 1.0) < 1e-9 for d in across.values())
+    assert sim_main(["compare", str(tmp_path), "--against", str(other)]) == 0
+    assert "minus the same predictor in" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_info:
+        sim_main(["compare", str(tmp_path), "--baseline", "oracle", "--against", str(other)])
+    assert exit_info.value.code == 2 and "not allowed with argument --baseline" in capsys.readouterr().err
 
 
 def test_sweep_seeds_option_overrides_the_scenario(tmp_path, capsys):
