@@ -73,6 +73,8 @@ def build_parser() -> CliParser:
     vi.add_argument("--seed", type=int, help="seed (default: the scenario's, or the run's)")
     vi.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
     vi.add_argument("--data-root", type=Path)
+    vi.add_argument("--rerun", type=Path, metavar="OUT.rrd",
+                    help="write the episode as a Rerun recording instead (needs rerun-sdk; no display needed)")
     ro = sub.add_parser("robot", help="built-in robot models")
     ro_sub = ro.add_subparsers(dest="robot_command", required=True, parser_class=CliParser)
     ex = ro_sub.add_parser("export", help="write a built-in robot as MJCF")
@@ -229,6 +231,13 @@ def _cmd_view(args) -> None:
 
     if not 0.01 <= args.speed <= 100:
         raise ValueError(f"--speed must be in 0.01 .. 100, got {args.speed}")
+    if args.rerun is not None:
+        from sim.rerun_log import record_rerun
+
+        check_output_file(args.rerun, "--rerun")
+        steps = record_rerun(args.target, args.rerun, seed=args.seed, data_root=args.data_root)
+        print(f"wrote {args.rerun} ({steps} control steps; open it with: rerun {args.rerun})")
+        return
     view(args.target, seed=args.seed, data_root=args.data_root, speed=args.speed)
 
 
