@@ -11,6 +11,7 @@ nav:
   - Guides:
       - Add a predictor: guides/predictor.md
       - Add a robot: guides/robot.md
+      - Add a robot policy: guides/policy.md
       - Add a scenario: guides/scenario.md
       - Run a sweep on a cluster: guides/cluster.md
       - Train on your own data: guides/training.md

@@ -36,7 +36,7 @@ def test_clean_handover_succeeds_after_release_hold_and_carry_to_the_goal():
     assert phases[0] == "wait" and "approach" in phases and "close" in phases and phases[-1] == "carry"
     # The object stayed with the hand until the release: its true position tracked the hand end.
     held = [r for r in records if r.human_holds]
-    object_at_release = task._hold_target - task._carry_offset
+    object_at_release = task.hold_pose[0] - (task.carry_target - task.goal_point)
     assert np.linalg.norm(held[-1].object_true - object_at_release) < 0.05
     assert m["robot_human_contact_steps"] == 0 and m["min_gripper_hand_distance_m"] > 0.03
 
@@ -95,7 +95,7 @@ def test_the_waiting_arm_is_out_of_the_reach_path():
         records = []
         while not task.done:
             records.append(task.step())
-        assert np.linalg.norm(task._ready_pos - task.ready_point) < 0.02  # it starts at the ready pose
+        assert np.linalg.norm(task.ready_position - task.ready_point) < 0.02  # it starts at the ready pose
         # While it waits, the offered object never comes near the gripper (the old ready pose was in its way).
         waiting = [r for r in records if r.phase == "wait"]
         assert min(np.linalg.norm(r.object_true - r.ee) for r in waiting) > 0.15
@@ -164,7 +164,7 @@ def test_gripper_setpoint_respects_the_speed_limit():
     config = HandoverConfig(max_speed_mps=0.3)
     task = _task(config)
     records = _run(task)
-    steps = np.linalg.norm(np.diff([task._ready_pos] + [r.target for r in records], axis=0), axis=1)
+    steps = np.linalg.norm(np.diff([task.ready_position] + [r.target for r in records], axis=0), axis=1)
     assert steps.max() <= 0.3 * task.dt + 1e-9
     assert steps.max() > 0.9 * 0.3 * task.dt  # it did move at the limit somewhere
     with pytest.raises(ValueError, match="max_speed_mps must be in"):

@@ -25,7 +25,8 @@ Where the object is: upright, its centre ``object_offset_m`` beyond the hand's e
 (wrist → hand end), so the human holds it at its near side and the robot grasps its far side. The robot
 computes the same point from the predicted wrist and hand end.
 
-The built-in policy (:meth:`HandoverTask.policy`) has five phases, the gripper approaching horizontally
+The built-in policy (:class:`sim.tasks.handover_policy.HandoverPolicy`; ``[handover] policy`` plugs in
+another, see that module) has five phases, the gripper approaching horizontally
 from the robot's side with its fingers closing sideways:
 
 - "wait": hold the ready pose (``ready_m``: close to the robot's base, out of the human's reach path) until
@@ -66,6 +67,7 @@ from sim.tasks.common import (
     check_ranges,
     make_perceiver,
 )
+from sim.tasks.handover_policy import check_command, load_policy
 from sim.tasks.scene import build_scene
 from unimask.data.synthetic import Clip
 from unimask.skeleton import Skeleton
@@ -112,6 +114,8 @@ class HandoverConfig:
         ik_human_clearance_m: the IK keeps the arm's links (not the gripper, which must meet the hand) at least
             this far from the human's body (mink ``CollisionAvoidanceLimit``); 0 switches it off [m].
         ik_table_clearance_m: the same between every moving robot geom and the table; 0 switches it off [m].
+        policy: the robot's policy: "" for the built-in, or "package.module:Class" for your own (the protocol:
+            :mod:`sim.tasks.handover_policy`).
     """
 
     hand: Literal["right", "left"] = "right"
@@ -141,10 +145,12 @@ class HandoverConfig:
     ssm: SsmParameters = SsmParameters()
     ik_human_clearance_m: float = 0.05
     ik_table_clearance_m: float = 0.01
+    policy: str = ""
 
     def __post_init__(self) -> None:
         if self.hand not in ("right", "left"):
             raise ValueError(f"hand must be 'right' or 'left', got {self.hand!r}")
+        load_policy(self.policy)  # a bad "module:Class" fails when the scenario loads, not mid-sweep
         if self.object_shape not in (*OBJECT_SHAPES, "random"):
             raise ValueError(f"object_shape must be one of {', '.join(OBJECT_SHAPES)}, random; got {self.object_shape!r}")
         if self.object_mass_kg[0] > self.object_mass_kg[1]:
@@ -256,6 +262,7 @@ class HandoverTask:
         self.lookahead_frames = max(1, round(config.lookahead_s * self.perceiver.fps))
         self.ghost_frames = self.lookahead_frames  # the video's prediction ghost: the far end of the plan
         self.seed = seed
+        self.policy = load_policy(config.policy)(self)
         self.reset(seed)
 
     # -- scene --
@@ -319,8 +326,8 @@ class HandoverTask:
         self.data.eq_active[self._weld] = 1
         mujoco.mj_forward(self.model, self.data)
         self._start_at_ready_pose()
-        self._ready_pos = self.data.site(self.robot.ee_site).xpos.copy()
-        self._setpoint = self._ready_pos.copy()
+        self.ready_position = self.data.site(self.robot.ee_site).xpos.copy()
+        self._setpoint = self.ready_position.copy()
         self.safety.reset()
         self.goal_time: float | None = None
         self._goal_s = 0.0
@@ -330,14 +337,13 @@ class HandoverTask:
         self.ik_collision_steps = 0
         self.perceiver.reset(self.seed)
         self.log = ForecastLog(self.skeleton.predicted, self.control_hz, self.perceiver.fps)
-        self.step_index, self.phase = 0, "wait"
+        self.step_index = 0
         self.outcome: str | None = None
         self.success_time: float | None = None
         self.release_time: float | None = None
         self._touch_s = self._held_s = self._lost_s = 0.0
-        self._hold_target: np.ndarray | None = None
-        self._hold_quat = np.array([1.0, 0.0, 0.0, 0.0])
-        self._grasp_target: np.ndarray | None = None
+        self.hold_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self.policy.reset()
         self.contact_steps, self.first_contact = 0, None
         self._human_contact_count = 0
         self.min_hand_distance = np.inf
@@ -356,6 +362,21 @@ class HandoverTask:
     @property
     def done(self) -> bool:
         return self.outcome is not None
+
+    @property
+    def phase(self) -> str:
+        """What the policy is doing (the built-in's phases: wait, reach, approach, close, carry)."""
+        return self.policy.phase
+
+    @property
+    def predicted_hand(self) -> dict[str, int]:
+        """The offering hand's rows (wrist, hand end) in a predicted pose (P, 3), for :meth:`object_point`."""
+        return self._predicted_joints
+
+    @property
+    def carry_target(self) -> np.ndarray:
+        """Where the gripper goes to carry the held object to the goal [m] (valid once ``hold_pose`` is set)."""
+        return self.goal_point + self._carry_offset
 
     @property
     def object_true(self) -> np.ndarray:
@@ -415,42 +436,6 @@ class HandoverTask:
                 return point
         return points[0] if self.offered(frames[0]) else None
 
-    def policy(self, percept: Percept, ee: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
-        """The built-in policy: (end-effector target [m], gripper quaternion, gripper command)."""
-        cfg = self.config
-        object_now = self.object_point(percept.now, self._predicted_joints)
-        away, quat = self.approach_rotation(object_now)
-        if self._hold_target is not None:  # the human let go: the robot has the object
-            if not self.config.carry:
-                return self._hold_target, self._hold_quat, "closed"
-            self.phase = "carry"
-            return self.goal_point + self._carry_offset, self._hold_quat, "closed"
-        if self.phase == "close":
-            if not (self._fingers_shut() and self._fingers_on_object() == 0):
-                return self._grasp_target, quat, "closed"
-            self.phase, self._grasp_target = "wait", None  # a miss: open and start over
-        offered_now = self.offered(percept.now)
-        meeting = self.meeting_point(percept)
-        if meeting is None:
-            self.phase = "wait"  # nothing offered (yet, or any more)
-        elif self.phase == "wait":
-            self.phase = "reach"
-        distance = np.linalg.norm(ee - object_now)
-        if self.phase == "approach" and (distance > 2.0 * cfg.pregrasp_m or not offered_now):
-            self.phase = "reach"  # the hand moved away
-        pregrasp_now = object_now + away * cfg.pregrasp_m
-        if self.phase == "reach" and offered_now and np.linalg.norm(ee - pregrasp_now) < cfg.approach_tolerance_m:
-            self.phase = "approach"
-        if self.phase == "approach" and distance < cfg.grasp_distance_m:
-            # Commit: close where the object is now and stay there, rather than chase a noisy estimate.
-            self.phase, self._grasp_target = "close", object_now
-            return object_now, quat, "closed"
-        if self.phase == "approach":
-            return object_now, quat, "open"
-        if self.phase == "reach":
-            return meeting + away * cfg.pregrasp_m, quat, "open"
-        return self._ready_pos, quat, "open"
-
     def limit_speed(self, target: np.ndarray) -> np.ndarray:
         """Move the gripper's setpoint towards ``target`` by at most ``max_speed_mps`` per control period."""
         step = target - self._setpoint
@@ -489,11 +474,11 @@ class HandoverTask:
         self.step_index += 1
 
     def step(self) -> HandoverStep:
-        """One control step with the built-in policy."""
+        """One control step with the scenario's policy (the built-in :class:`HandoverPolicy` by default)."""
         percept = self.perceive()
         start = time.perf_counter()
         ee = self.data.site(self.robot.ee_site).xpos.copy()
-        target, quat, gripper = self.policy(percept, ee)
+        target, quat, gripper = check_command(self.policy, self.policy(percept, ee))
         command = self.arm.solve(self.limit_speed(target), quat, gripper=gripper)
         self.ik_collision_steps += command.collision_engaged
         plan_ms = (time.perf_counter() - start) * 1e3
@@ -502,12 +487,12 @@ class HandoverTask:
             percept.t, self.phase, percept, self._object_true.copy(),
             self.object_point(percept.now, self._predicted_joints), command.target_pos_world,
             self.data.site(self.robot.ee_site).xpos.copy(), self.finger_gap(),
-            self._fingers_on_object(), self.human_holds, self._human_contact_count, plan_ms, target.copy(),
+            self.fingers_on_object(), self.human_holds, self._human_contact_count, plan_ms, target.copy(),
             self.safety.distance)
 
     # -- rules --
 
-    def _fingers_on_object(self) -> int:
+    def fingers_on_object(self) -> int:
         """How many fingers (bodies, not geoms) touch the object."""
         touching = set()
         for contact in self.data.contact[: self.data.ncon]:
@@ -522,7 +507,7 @@ class HandoverTask:
         limit = FINGER_GAP_LIMIT_M
         return min(mujoco.mj_geomDistance(self.model, self.data, a, b, limit, None) for a, b in self._finger_pairs)
 
-    def _fingers_shut(self) -> bool:
+    def fingers_shut(self) -> bool:
         """Closed on nothing: the fingers nearer each other than half the object's width, which a held
         object would not let them come."""
         return self.finger_gap() < self.config.object_radius_m
@@ -547,15 +532,16 @@ class HandoverTask:
             self.contact_steps += 1
             self.first_contact = self.first_contact or contacts[0]
             return self._finish("contact")
-        both = self._fingers_on_object() == 2
+        both = self.fingers_on_object() == 2
         if self.human_holds:
             self._touch_s = self._touch_s + self.dt if both else 0.0
             if self._touch_s >= cfg.release_after_s - 1e-9:
                 self.data.eq_active[self._weld] = 0  # the human lets go
                 self.release_time = t
-                self._hold_target = self.data.site(self.robot.ee_site).xpos.copy()
-                mujoco.mju_mat2Quat(self._hold_quat, self.data.site(self.robot.ee_site).xmat)
-                self._carry_offset = self._hold_target - self.data.xpos[self._object_body]
+                held_at, held_quat = self.data.site(self.robot.ee_site).xpos.copy(), np.empty(4)
+                mujoco.mju_mat2Quat(held_quat, self.data.site(self.robot.ee_site).xmat)
+                self.hold_pose = (held_at, held_quat)
+                self._carry_offset = held_at - self.data.xpos[self._object_body]
         else:
             self._held_s = self._held_s + self.dt if both else 0.0
             self._lost_s = 0.0 if both else self._lost_s + self.dt
@@ -593,6 +579,7 @@ class HandoverTask:
         timeout = self.config.timeout_s
         return {
             "robot": self.robot.robot,
+            "policy": self.config.policy or "built-in",
             "outcome": self.outcome or "running",
             "success": self.outcome == "success",
             "object_shape": self.object_shape,

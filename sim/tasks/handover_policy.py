@@ -1,0 +1,124 @@
+"""The robot's side of a handover: a policy maps what the robot perceives to where its gripper goes.
+
+A policy is any class constructed with the task (``Policy(task)``) that has
+
+- ``reset()``: called at the start of every episode;
+- ``__call__(percept, ee)`` → ``(target, quat, gripper)``: the gripper's target position (3,) [m, world],
+  its orientation quaternion (w, x, y, z) and ``"open"`` or ``"closed"``, once per control step; the task
+  then limits the target's speed (``max_speed_mps``) and solves the arm's IK;
+- ``phase``: a short name of what it is doing, recorded in every step (``steps.csv``, plots, video).
+
+``[handover] policy = "package.module:Class"`` runs one in a scenario (the built-in one by default). What a
+policy may read of the task, all public: ``task.config`` (:class:`HandoverConfig`), ``task.object_point``,
+``task.approach_rotation``, ``task.offered``, ``task.meeting_point``, ``task.fingers_shut``,
+``task.fingers_on_object``, ``task.hold_pose`` (None until the human lets go), ``task.carry_target``,
+``task.ready_position``, ``task.predicted_hand`` (the hand's rows in a predicted pose). The truth (where
+the object really is) is not on that list: a policy that reads private task state cheats.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+
+from sim.tasks.common import Percept
+
+__all__ = ["HandoverPolicy", "load_policy", "check_command"]
+
+GRIPPER_COMMANDS = ("open", "closed")
+
+
+class HandoverPolicy:
+    """The built-in policy: five phases (wait, reach, approach, close, carry), the gripper approaching
+    horizontally from the robot's side; :mod:`sim.tasks.handover` describes each. It owns its phase and its
+    grasp target; the task owns the rules (when the human lets go, contacts, drops, the goal)."""
+
+    def __init__(self, task) -> None:
+        self.task = task
+        self.reset()
+
+    def reset(self) -> None:
+        self.phase = "wait"
+        self._grasp_target: np.ndarray | None = None
+
+    def __call__(self, percept: Percept, ee: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
+        task, cfg = self.task, self.task.config
+        object_now = task.object_point(percept.now, task.predicted_hand)
+        away, quat = task.approach_rotation(object_now)
+        if task.hold_pose is not None:  # the human let go: the robot has the object
+            position, held_quat = task.hold_pose
+            if not cfg.carry:
+                return position, held_quat, "closed"
+            self.phase = "carry"
+            return task.carry_target, held_quat, "closed"
+        if self.phase == "close":
+            if not (task.fingers_shut() and task.fingers_on_object() == 0):
+                return self._grasp_target, quat, "closed"
+            self.phase, self._grasp_target = "wait", None  # a miss: open and start over
+        offered_now = task.offered(percept.now)
+        meeting = task.meeting_point(percept)
+        if meeting is None:
+            self.phase = "wait"  # nothing offered (yet, or any more)
+        elif self.phase == "wait":
+            self.phase = "reach"
+        distance = np.linalg.norm(ee - object_now)
+        if self.phase == "approach" and (distance > 2.0 * cfg.pregrasp_m or not offered_now):
+            self.phase = "reach"  # the hand moved away
+        pregrasp_now = object_now + away * cfg.pregrasp_m
+        if self.phase == "reach" and offered_now and np.linalg.norm(ee - pregrasp_now) < cfg.approach_tolerance_m:
+            self.phase = "approach"
+        if self.phase == "approach" and distance < cfg.grasp_distance_m:
+            # Commit: close where the object is now and stay there, rather than chase a noisy estimate.
+            self.phase, self._grasp_target = "close", object_now
+            return object_now, quat, "closed"
+        if self.phase == "approach":
+            return object_now, quat, "open"
+        if self.phase == "reach":
+            return meeting + away * cfg.pregrasp_m, quat, "open"
+        return task.ready_position, quat, "open"
+
+
+def load_policy(spec: str) -> type:
+    """The policy class named by ``spec`` ("" for the built-in, else "package.module:Class").
+
+    Raises:
+        ValueError: naming the spec and what is missing (module, class, or a method of the protocol).
+    """
+    if not spec:
+        return HandoverPolicy
+    module_name, _, class_name = spec.partition(":")
+    if not module_name or not class_name:
+        raise ValueError(f"handover.policy {spec!r}: expected \"package.module:Class\" (or \"\" for the built-in)")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as err:
+        raise ValueError(f"handover.policy {spec!r}: cannot import {module_name!r} ({err}); is it on "
+                         "PYTHONPATH or installed?") from None
+    cls = getattr(module, class_name, None)
+    if not isinstance(cls, type):
+        raise ValueError(f"handover.policy {spec!r}: {module_name} has no class {class_name!r}")
+    missing = [name for name in ("reset", "__call__") if not callable(getattr(cls, name, None))]
+    if missing:
+        raise ValueError(f"handover.policy {spec!r}: {class_name} lacks {', '.join(missing)} (a policy has reset() "
+                         "and __call__(percept, ee) -> (target, quat, gripper), see sim.tasks.handover_policy)")
+    return cls
+
+
+def check_command(policy, command) -> tuple[np.ndarray, np.ndarray, str]:
+    """A policy's output checked: (target (3,) finite [m], unit quaternion (4,), "open" | "closed")."""
+    name = type(policy).__name__
+    try:
+        target, quat, gripper = command
+    except (TypeError, ValueError):
+        raise ValueError(f"policy {name} returned {command!r}; expected (target, quat, gripper)") from None
+    target, quat = np.asarray(target, dtype=float), np.asarray(quat, dtype=float)
+    if target.shape != (3,) or not np.isfinite(target).all():
+        raise ValueError(f"policy {name}: target must be 3 finite numbers [m], got {target!r}")
+    if quat.shape != (4,) or not np.isfinite(quat).all() or abs(np.linalg.norm(quat) - 1.0) > 1e-3:
+        raise ValueError(f"policy {name}: quat must be a unit quaternion (w, x, y, z), got {quat!r}")
+    if gripper not in GRIPPER_COMMANDS:
+        raise ValueError(f"policy {name}: gripper must be 'open' or 'closed', got {gripper!r}")
+    if not isinstance(getattr(policy, "phase", None), str):
+        raise ValueError(f"policy {name}: needs a str attribute 'phase' (what it is doing, for the records)")
+    return target, quat, gripper
