@@ -33,10 +33,9 @@ from sim.html_report import write_run_report, write_sweep_report
 from sim.occlusion import limb_groups
 from sim.plots import plot_run, plot_sweep
 from sim.report import VideoWriter, versions, write_csv, write_json, write_text
-from sim.scenario import SECTIONS, Scenario, build_task, parse_scenario, scenario_toml, sweep_cells
+from sim.scenario import SECTIONS, Scenario, build_task, parse_scenario, scenario_toml, sweep_cells, task_class
 from sim.stats import censored_times, mean_ci, paired_diff, wilson_ci
 from sim.tasks.handover import OUTCOMES
-from sim.tasks.teleop import LIMB_SITES
 
 FAILURES = tuple(o for o in OUTCOMES if o != "success")
 
@@ -55,8 +54,7 @@ def run_scenario(scenario: Scenario, seed: int, out_dir: str | Path, *, video: b
     task = build_task(scenario, seed, data_root)
     write_text(out_dir / "scenario.toml", scenario_toml(scenario, seed, "this episode's scenario, every default "
                                                         "explicit: unimask-sim run scenario.toml repeats it"))
-    is_handover = scenario.scenario.task == "handover"
-    total = int(round(scenario.handover.timeout_s * task.control_hz)) if is_handover else task.steps_total
+    total = task.steps_total
     cameras = task.perceiver.cameras.cameras if task.perceiver.cameras is not None else ()
     writer = VideoWriter(out_dir / "video.mp4", task.model, fps=task.control_hz, views=cameras) if video else None
     records, plan_ms, predictor_ms = [], [], []
@@ -96,8 +94,8 @@ def _caption(task, record) -> list[str]:
     visible = record.percept.visible
     hidden = [limb.replace("_", " ") for limb, joints in limb_groups(task.skeleton).items()
               if not visible[list(joints)].any()]
-    phase = f"   phase {record.phase}" if hasattr(record, "phase") else ""
-    return [f"t {record.percept.t:5.2f} s{phase}   outcome {getattr(task, 'outcome', None) or '-'}",
+    status = task.status(record)
+    return [f"t {record.percept.t:5.2f} s" + (f"   {status}" if status else ""),
             f"{100 * (1 - visible.mean()):.0f} % of joints hidden; whole limbs: {', '.join(hidden) or 'none'}",
             "ghost: cyan = now, violet = forecast"]
 
@@ -119,9 +117,6 @@ def _step_rows(task, records) -> list[dict]:
     recon = task.log.per_step_reconstruction_mm()
     forecast = task.log.per_step_forecast_mm(_HORIZON_COLUMN_MS)
     names = task.skeleton.joint_names
-    sites = getattr(task, "sites", ())  # teleop: the avatar's error sites, grouped by limb for the columns
-    limbs = {limb: [sites.index(s) for s in group if s in sites] for limb, group in LIMB_SITES.items()} \
-        if sites else {}
     rows = []
     for i, r in enumerate(records):
         p = r.percept
@@ -132,28 +127,12 @@ def _step_rows(task, records) -> list[dict]:
                                f"forecast_{_HORIZON_COLUMN_MS}ms_error_m": _mm_to_m(forecast[i])}
         for camera, seen in (p.seen_by or {}).items():  # what each camera saw when the frame was taken
             row[f"seen_by_{camera}"] = "".join("1" if v else "0" for v in seen)
-        row.update(_robot_columns(r, limbs))
+        row.update(task.step_columns(r))
         for j, name in enumerate(names):
             for axis, value in zip("xyz", p.truth[j]):
                 row[f"{name}_{axis}"] = round(float(value), 6)
         rows.append(row)
     return rows
-
-
-def _robot_columns(r, sites_by_limb: dict[str, list[int]]) -> dict[str, Any]:
-    if hasattr(r, "phase"):  # handover
-        return {"phase": r.phase, **_xyz("ee", r.ee), **_xyz("target", r.target), **_xyz("aim", r.aim),
-                **_xyz("object", r.object_true), "gripper_m": round(r.gripper, 6),
-                "fingers_on_object": r.fingers_on_object, "human_holds": int(r.human_holds),
-                "robot_human_contacts": r.human_contacts, "separation_m": round(r.separation_m, 6)}
-    site_error = np.linalg.norm(r.avatar_sites - r.reference_sites, axis=-1)
-    limbs = {f"error_{limb}_m": round(float(site_error[cols].mean()), 6) for limb, cols in sites_by_limb.items()}
-    return {"tracking_error_m": round(r.error_m, 6), **limbs, **_xyz("avatar_pelvis", r.avatar_sites[0]),
-            **_xyz("reference_pelvis", r.reference_sites[0])}
-
-
-def _xyz(prefix: str, v: np.ndarray) -> dict[str, float]:
-    return {f"{prefix}_{a}": round(float(x), 6) for a, x in zip("xyz", v)}
 
 
 def _mm_to_m(value: float) -> float | str:
@@ -362,10 +341,7 @@ def aggregate_sweep(scenario: Scenario, out_dir: Path) -> list[dict]:
         numeric = [k for k in grid if all(_is_number(v) for v in scenario.sweep.grid[k])]
         x_key = (numeric or grid)[0]
         series = next((k for k in grid if k != x_key), None)
-        y_keys = [("success_rate", "success_rate"), ("time_to_handover_rmst_s", "time_to_handover_rmst"),
-                  ("forecast_mm.400_mean", "forecast_mm.400")] if scenario.scenario.task == "handover" else \
-            [("tracking_error_mean_m_mean", "tracking_error_mean_m"), ("residual_lag_s_mean", "residual_lag_s"),
-             ("forecast_mm.400_mean", "forecast_mm.400")]
+        y_keys = list(task_class(scenario.scenario.task).sweep_plot_keys)
         plot_sweep(out_dir / "sweep.png", summary, x_key, series, y_keys)
     write_sweep_report(out_dir, scenario.name, summary, grid)
     return summary

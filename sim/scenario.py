@@ -383,6 +383,14 @@ def _facing_forward(clip: Clip, aliases: dict[str, str] | None = None) -> Clip:
     return dataclasses.replace(clip, local_rot=local, root_pos=clip.root_pos @ turn.T)
 
 
+def task_class(name: str) -> type:
+    """The class implementing the task ``name`` ("handover" or "teleop"; see :class:`sim.tasks.protocol.Task`)."""
+    from sim.tasks.handover import HandoverTask
+    from sim.tasks.teleop import TeleopTask
+
+    return {"handover": HandoverTask, "teleop": TeleopTask}[name]
+
+
 def build_task(scenario: Scenario, seed: int, data_root: str | Path | None = None):
     """The scenario's task object (HandoverTask or TeleopTask) for ``seed``."""
     from sim.tasks.handover import HandoverTask

@@ -68,6 +68,7 @@ from sim.tasks.common import (
     make_perceiver,
 )
 from sim.tasks.handover_policy import check_command, load_policy
+from sim.tasks.protocol import xyz_columns
 from sim.tasks.scene import build_scene
 from unimask.data.synthetic import Clip
 from unimask.skeleton import Skeleton
@@ -205,6 +206,9 @@ class HandoverTask:
         predictor_params: the baseline predictor's parameters (e.g. ``{"window": 6}`` for lsq-velocity).
         robot: the manipulator and the names of its parts (:class:`sim.assets.RobotAdapter`).
     """
+
+    sweep_plot_keys = (("success_rate", "success_rate"), ("time_to_handover_rmst_s", "time_to_handover_rmst"),
+                       ("forecast_mm.400_mean", "forecast_mm.400"))
 
     def __init__(self, clip: Clip, skeleton: Skeleton, perception: PerceptionConfig | None = None,
                  predictor: str = "h36m-world", config: HandoverConfig | None = None, *,
@@ -362,6 +366,22 @@ class HandoverTask:
     @property
     def done(self) -> bool:
         return self.outcome is not None
+
+    @property
+    def steps_total(self) -> int:
+        """The most control steps an episode takes (its timeout)."""
+        return int(round(self.config.timeout_s * self.control_hz))
+
+    def step_columns(self, record: HandoverStep) -> dict:
+        """steps.csv's handover columns for one step."""
+        return {"phase": record.phase, **xyz_columns("ee", record.ee), **xyz_columns("target", record.target),
+                **xyz_columns("aim", record.aim), **xyz_columns("object", record.object_true),
+                "gripper_m": round(record.gripper, 6), "fingers_on_object": record.fingers_on_object,
+                "human_holds": int(record.human_holds), "robot_human_contacts": record.human_contacts,
+                "separation_m": round(record.separation_m, 6)}
+
+    def status(self, record: HandoverStep) -> str:
+        return f"phase {record.phase}   outcome {self.outcome or '-'}"
 
     @property
     def phase(self) -> str:

@@ -48,6 +48,7 @@ from sim.tasks.common import (
     check_ranges,
     make_perceiver,
 )
+from sim.tasks.protocol import xyz_columns
 from sim.tasks.scene import build_scene
 from unimask.data.synthetic import Clip
 from unimask.skeleton import Skeleton, fk
@@ -190,6 +191,9 @@ class TeleopTask:
         predictor_params: the baseline predictor's parameters (e.g. ``{"window": 6}`` for lsq-velocity).
     """
 
+    sweep_plot_keys = (("tracking_error_mean_m_mean", "tracking_error_mean_m"), ("residual_lag_s_mean", "residual_lag_s"),
+                       ("forecast_mm.400_mean", "forecast_mm.400"))
+
     def __init__(self, clip: Clip, skeleton: Skeleton, perception: PerceptionConfig | None = None,
                  predictor: str = "h36m-world", config: TeleopConfig | None = None, *, control_hz: float = 25.0,
                  human_position: tuple[float, float] = (0.0, 0.0), seed: int = 0,
@@ -207,6 +211,8 @@ class TeleopTask:
         self._anchor = self.model.body("avatar_anchor").mocapid[0]
         self.sites = self.avatar.mapping.error_sites
         self._site_ids = [self.model.site(s).id for s in self.sites]
+        self._limb_columns = {limb: [self.sites.index(s) for s in group if s in self.sites]
+                              for limb, group in LIMB_SITES.items()}
         joints = [self.model.joint(n).id for n in self.avatar.actuated_joints]
         self._joint_qadr, self._joint_range = self.model.jnt_qposadr[joints], self.model.jnt_range[joints]
         total = _link_perception(perception, config, control_hz)
@@ -277,6 +283,17 @@ class TeleopTask:
         for _ in range(self.substeps):
             mujoco.mj_step(self.model, self.data)
         self.step_index += 1
+
+    def step_columns(self, record: TeleopStep) -> dict:
+        """steps.csv's teleop columns for one step: the tracking error, per limb, and the pelvis."""
+        site_error = np.linalg.norm(record.avatar_sites - record.reference_sites, axis=-1)
+        limbs = {f"error_{limb}_m": round(float(site_error[cols].mean()), 6) for limb, cols in self._limb_columns.items()}
+        return {"tracking_error_m": round(record.error_m, 6), **limbs,
+                **xyz_columns("avatar_pelvis", record.avatar_sites[0]),
+                **xyz_columns("reference_pelvis", record.reference_sites[0])}
+
+    def status(self, record: TeleopStep) -> str:
+        return f"tracking error {100 * record.error_m:.1f} cm"
 
     def step(self) -> TeleopStep:
         """One control step with the built-in retargeting."""
