@@ -237,9 +237,12 @@ def check_resumable(data: dict, source: str, out_dir: str | Path) -> None:
 
 
 def _first_difference(expected: dict, found: dict, prefix: str = "") -> str:
-    """The first key whose value differs between two TOML tables, described; "" when they are equal."""
+    """The first key whose value differs between two TOML tables, described; "" when they are equal. A key
+    the recorded table lacks is one added to the code since (its run had that key's default) and is skipped."""
     for key in sorted(set(expected) | set(found)):
         name = f"{prefix}{key}"
+        if key not in found:
+            continue
         a, b = expected.get(key), found.get(key)
         if isinstance(a, dict) and isinstance(b, dict):
             inner = _first_difference(a, b, f"{name}.")
