@@ -52,6 +52,7 @@ def build_parser() -> CliParser:
     baseline.add_argument("--against", type=Path,
                           help="another sweep's folder or episodes.csv (another robot, scenario or code version): "
                                "each predictor against itself there, on the seeds both ran")
+    co.add_argument("--seeds", type=int_option(1), help="only seeds 0 … N-1 (to pair with a sweep that ran fewer)")
     co.add_argument("--metrics", nargs="+", help="only these metrics in the printed table (JSON has all)")
     co.add_argument("--json", type=Path, help="write the comparison here")
     be = sub.add_parser("bench", help="median cost per control step of each stage of a task, and the real-time factor")
@@ -157,7 +158,7 @@ def _cmd_compare(args) -> None:
     from sim.runner import compare_sweep
 
     check_output_file(args.json, "--json")
-    result = compare_sweep(args.sweep_dir, args.baseline, against=args.against)
+    result = compare_sweep(args.sweep_dir, args.baseline, against=args.against, seeds=args.seeds)
     shown = args.metrics or [m for m in _COMPARE_DEFAULT if m in result["metrics"]]
     for metric in shown:
         if metric not in result["metrics"]:

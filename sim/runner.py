@@ -431,12 +431,14 @@ def summary_markdown(summary: list[dict], task: str, grid: list[str]) -> str:
 # --- paired comparisons ---------------------------------------------------------------------------------
 
 
-def compare_sweep(out_dir: str | Path, baseline: str | None = None, *, against: str | Path | None = None) -> dict:
+def compare_sweep(out_dir: str | Path, baseline: str | None = None, *, against: str | Path | None = None,
+                  seeds: int | None = None) -> dict:
     """Paired-by-seed differences in a finished sweep's episodes: every predictor against the predictor
     ``baseline`` of the same sweep, or (``against``) every predictor against the same predictor in another
     sweep (another robot, scenario or code version), on the seeds both ran.
 
-    ``out_dir`` and ``against`` are sweep folders or their episodes.csv files. Episodes are paired when they
+    ``out_dir`` and ``against`` are sweep folders or their episodes.csv files; ``seeds`` keeps seeds 0 …
+    seeds − 1 only (to pair with a sweep that ran fewer). Episodes are paired when they
     share the seed and every other grid value; a predictor is keyed by its name, followed by
     ``@section.key=value`` for the other grid values when the grid has more than the predictor.
     Returns ``{"baseline", "episodes", "metrics": {metric: {predictor: {"diff_mean", "ci95": [lo, hi], "n",
@@ -444,14 +446,14 @@ def compare_sweep(out_dir: str | Path, baseline: str | None = None, *, against: 
     """
     if (baseline is None) == (against is None):
         raise ValueError("compare against either a predictor of the sweep (--baseline) or another sweep (--against)")
-    path, rows = _episode_rows(out_dir)
+    path, rows = _episode_rows(out_dir, seeds)
     if against is None:
         names = sorted({r["predictor"] for r in rows})
         if baseline not in names:
             raise ValueError(f"--baseline {baseline!r} is not in {path}; its predictors: {', '.join(names)}")
         base_path, base_rows = path, rows
     else:
-        base_path, base_rows = _episode_rows(against)
+        base_path, base_rows = _episode_rows(against, seeds)
     context_keys = [k for k in rows[0] if "." in k and k.split(".")[0] in SECTIONS and k not in _FIXED
                     and k != "predictor.name" and (against is None or k in base_rows[0])]
     metrics = [k for k in rows[0] if k not in _FIXED and k not in context_keys and k not in _NOT_METRICS
@@ -482,8 +484,9 @@ def compare_sweep(out_dir: str | Path, baseline: str | None = None, *, against: 
 _FIXED = {"seed", "predictor", "predictor.name", "scenario", "task", "outcome", "first_contact"}
 
 
-def _episode_rows(sweep: str | Path) -> tuple[Path, list[dict]]:
-    """A finished sweep's episodes (its folder or its episodes.csv): (the file, its rows)."""
+def _episode_rows(sweep: str | Path, seeds: int | None = None) -> tuple[Path, list[dict]]:
+    """A finished sweep's episodes (its folder or its episodes.csv), seeds below ``seeds`` only when given:
+    (the file, its rows)."""
     import csv
     import io
 
@@ -498,6 +501,8 @@ def _episode_rows(sweep: str | Path) -> tuple[Path, list[dict]]:
     if missing:
         raise ValueError(f"{path}: no episodes with column(s) {', '.join(missing)}; expected the episodes.csv "
                          "of `unimask-sim sweep`")
+    if seeds is not None:
+        rows = [r for r in rows if int(r["seed"]) < seeds]
     return path, rows
 
 

@@ -216,6 +216,7 @@ def test_compare_pairs_by_seed_and_the_cli_writes_json(tmp_path, capsys):
     across = compare_sweep(tmp_path, against=other)["metrics"]["time_to_handover_restricted_s"]
     assert set(across) == {"zero-velocity", "oracle", "oracle-now"}
     assert all(d["n"] == 2 and abs(d["diff_mean"] + 1.0) < 1e-9 for d in across.values())
+    assert compare_sweep(tmp_path, "zero-velocity", seeds=2)["metrics"]["success"]["oracle"]["n"] == 2
     assert sim_main(["compare", str(tmp_path), "--against", str(other)]) == 0
     assert "minus the same predictor in" in capsys.readouterr().out
     with pytest.raises(SystemExit) as exit_info:
