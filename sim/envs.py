@@ -125,9 +125,13 @@ class _TestbedEnv(gym.Env):
         return "overview"
 
     def close(self) -> None:
-        if self._renderer is not None:
+        self._drop_renderer()
+
+    def _drop_renderer(self) -> None:
+        """Close the renderer (it is bound to one scene; a reset builds a new one, rendered by a new renderer)."""
+        if getattr(self, "_renderer", None) is not None:
             self._renderer.close()
-            self._renderer = None
+        self._renderer = None
 
 
 class HandoverEnv(_TestbedEnv):
@@ -143,15 +147,26 @@ class HandoverEnv(_TestbedEnv):
         randomize: draw the reach's onset, speed and target from the episode's seed.
         flatten: one flat Box observation instead of a Dict.
         render_mode: None or "rgb_array".
+        scenario: a handover scenario file (e.g. "scenarios/handover.toml"): its motion distribution,
+            perception, predictor, object and robot replace the five task options above, and
+            ``reset(seed=s)`` starts the very episode ``unimask-sim run SCENARIO --seed s`` runs (the same
+            reach, object and sensor noise), so an agent is scored on the benchmark's episodes.
     """
 
     def __init__(self, *, predictor: str = "h36m-world", burst_p: float = 0.3, line_of_sight: bool = True,
                  noise_m: float = 0.005, history: int = 10, include_prediction: bool = True,
-                 randomize: bool = True, flatten: bool = False, render_mode: str | None = None) -> None:
-        self.config = HandoverConfig()
-        self.perception = PerceptionConfig(line_of_sight=line_of_sight, burst_p=burst_p, noise_m=noise_m)
-        self.predictor_name, self.randomize = predictor, randomize
-        self._build(reach_handover(duration=13.5, seed=0), 0)
+                 randomize: bool = True, flatten: bool = False, render_mode: str | None = None,
+                 scenario: str | None = None) -> None:
+        self._scenario = _handover_scenario(scenario) if scenario else None
+        if self._scenario is not None:
+            self.config, self.perception = self._scenario.handover, self._scenario.perception
+            self.predictor_name, self.randomize = self._scenario.predictor.name, True
+            self._build_episode(self._scenario.scenario.seed)
+        else:
+            self.config = HandoverConfig()
+            self.perception = PerceptionConfig(line_of_sight=line_of_sight, burst_p=burst_p, noise_m=noise_m)
+            self.predictor_name, self.randomize = predictor, randomize
+            self._build(reach_handover(duration=13.5, seed=0), 0)
         steps = int(round(self.config.timeout_s * self.task.control_hz))
         robot = spaces.Box(np.float32(-WORKSPACE_M), np.float32(WORKSPACE_M), (7 + 7 + 1 + 3,), np.float32)
         super().__init__(history=history, include_prediction=include_prediction, robot_space=robot,
@@ -159,7 +174,18 @@ class HandoverEnv(_TestbedEnv):
         self.action_space = spaces.Box(-1.0, 1.0, (8,), np.float32)
 
     def _build(self, clip, seed: int) -> None:
-        self.task = HandoverTask(clip, clip.skeleton, self.perception, self.predictor_name, self.config, seed=seed)
+        self._use(HandoverTask(clip, clip.skeleton, self.perception, self.predictor_name, self.config, seed=seed))
+
+    def _build_episode(self, seed: int) -> None:
+        """The scenario's episode ``seed``, exactly as the runner builds it."""
+        from sim.scenario import build_task
+
+        self._use(build_task(self._scenario, seed))
+
+    def _use(self, task: HandoverTask) -> None:
+        """Act on ``task`` from now on (a new scene: a renderer of the old one is closed)."""
+        self.task = task
+        self._drop_renderer()
         model, arm = self.task.model, self.task.arm
         joints = [model.joint(n).id for n in arm.arm_joints]
         self._arm_qadr = model.jnt_qposadr[joints]
@@ -180,11 +206,14 @@ class HandoverEnv(_TestbedEnv):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        episode_seed = self._seed_int()
-        rng = np.random.default_rng(episode_seed)
-        kwargs = {"reach_start": float(rng.uniform(0.5, 2.0)), "speed": float(rng.uniform(0.8, 1.25))} \
-            if self.randomize else {}
-        self._build(reach_handover(duration=13.5, seed=episode_seed, **kwargs), episode_seed)
+        if self._scenario is not None:  # the benchmark's episode of that seed
+            self._build_episode(seed if seed is not None else self._seed_int())
+        else:
+            episode_seed = self._seed_int()
+            rng = np.random.default_rng(episode_seed)
+            kwargs = {"reach_start": float(rng.uniform(0.5, 2.0)), "speed": float(rng.uniform(0.8, 1.25))} \
+                if self.randomize else {}
+            self._build(reach_handover(duration=13.5, seed=episode_seed, **kwargs), episode_seed)
         self._reset_history()
         self._push(self.task.perceive())
         self._potential = self._shaping_potential()
@@ -281,6 +310,7 @@ class TeleopEnv(_TestbedEnv):
     def _build(self, seed: int) -> None:
         clip = make_clip(self.motion, duration=10.0, seed=seed)
         self.task = TeleopTask(clip, clip.skeleton, self.perception, self.predictor_name, self.teleop, seed=seed)
+        self._drop_renderer()
         model = self.task.model
         joints = [model.joint(n).id for n in self.task.avatar.actuated_joints]
         self._act_qadr = model.jnt_qposadr[joints]
@@ -323,3 +353,13 @@ def _actuator_of(model, joint_name: str) -> int:
     if not ids:
         raise ValueError(f"joint {joint_name!r} has no actuator")
     return ids[0]
+
+
+def _handover_scenario(path: str):
+    """A handover scenario file, loaded and checked (ValueError naming the file when it is not one)."""
+    from sim.scenario import load_scenario
+
+    scenario, _ = load_scenario(path)
+    if scenario.scenario.task != "handover":
+        raise ValueError(f"{path}: a {scenario.scenario.task} scenario; Handover-v0 needs task = \"handover\"")
+    return scenario

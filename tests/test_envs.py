@@ -3,6 +3,7 @@ reward's ordering, terminated vs truncated, the agent's speed limit."""
 
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -207,4 +208,34 @@ def test_rgb_rendering_headless_and_the_teleop_camera_follows_the_walker(offscre
     centre = frame[60:200, 100:220].astype(float)
     # The tracked human is in the middle of the picture: coloured limbs, not just the grey floor.
     assert (np.abs(centre[..., 0] - centre[..., 2]) > 60).mean() > 0.01
+    env.close()
+
+
+def test_a_scenario_env_starts_the_benchmarks_episode_of_each_seed():
+    """Handover-v0 on scenarios/handover.toml: reset(seed=s) is the episode `unimask-sim run --seed s` runs
+    (same reach, object and mass, same perception seed), so an agent is scored on the benchmark's episodes."""
+    from sim.scenario import build_task, load_scenario
+
+    path = str(Path(__file__).resolve().parents[1] / "scenarios" / "handover.toml")
+    env = gym.make(HANDOVER, scenario=path)
+    scenario, _ = load_scenario(path)
+    for seed in (3, 7):
+        env.reset(seed=seed)
+        task, reference = env.unwrapped.task, build_task(scenario, seed)
+        assert task.object_mass_kg == reference.object_mass_kg and task.object_shape == reference.object_shape
+        np.testing.assert_array_equal(task.clip.positions(), reference.clip.positions())
+        assert task.seed == reference.seed == seed  # the perception's noise and occlusion draws too
+    obs, *_ = env.step(env.unwrapped.expert_action())
+    assert env.observation_space.contains(obs)
+    with pytest.raises(ValueError, match="teleop_latency.toml: a teleop scenario; Handover-v0 needs"):
+        gym.make(HANDOVER, scenario=path.replace("handover.toml", "teleop_latency.toml"))
+
+
+def test_rendering_follows_each_reset_to_its_new_scene(offscreen_gl):
+    env = gym.make(HANDOVER, render_mode="rgb_array")
+    env.reset(seed=0)
+    first = env.render()
+    env.reset(seed=1)  # a new scene: the renderer of the old one must not draw the new data
+    second = env.render()
+    assert first.shape == second.shape == (240, 320, 3) and second.std() > 1.0
     env.close()
