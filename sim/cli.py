@@ -213,7 +213,7 @@ def _cmd_human(args) -> None:
 
     check_output_file(args.out, "--out")
     if args.bvh is not None:
-        from sim.human import bvh_clip
+        from sim.clips import bvh_clip
         from unimask.data.bvh import read_bvh
 
         motion = read_bvh(args.bvh)

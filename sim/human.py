@@ -40,27 +40,21 @@ MuJoCo makes a contact when ``(contype_a & conaffinity_b) | (contype_b & conaffi
 human never touches itself or the floor (its feet would otherwise make "contacts" every step), and touches
 the robot. An object the human should touch (a handed-over item) adds 2 to its conaffinity.
 
-Export to XML for inspection: :func:`export_xml` (``spec.to_xml()``; the XML reloads with
+Replaying a clip on the compiled model: :mod:`sim.human_replay`; recorded motions as clips:
+:mod:`sim.clips`. Export to XML for inspection: :func:`export_xml` (``spec.to_xml()``; the XML reloads with
 ``mujoco.MjModel.from_xml_string``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import re
-from dataclasses import dataclass
-from pathlib import Path
-from typing import NamedTuple, Protocol
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
 
-from unimask.data.expmap import integrate_root, read_expmap_file
-from unimask.data.h36m import RECORDED_FPS, VALUES_PER_ROW
-from unimask.data.synthetic import Clip
-from unimask.rotations import expmap_to_matrix, matrix_to_quat, slerp
-from unimask.skeleton import LIMBS, Skeleton, cmu_skeleton, fk, h36m_skeleton
+from unimask.skeleton import Skeleton
 
 __all__ = [
     "HUMAN_GEOM_GROUP",
@@ -72,14 +66,11 @@ __all__ = [
     "MIN_BONE_M",
     "R_WORLD_FROM_SKEL",
     "SEGMENT_RADII_M",
-    "HumanLayout",
-    "HumanReplay",
-    "MotionClip",
     "attach_human",
     "build_human_spec",
     "export_xml",
-    "human_contacts",
-    "load_h36m_clip",
+    "joint_clusters",
+    "rot_z",
     "skel_to_world",
 ]
 
@@ -121,7 +112,8 @@ _TWIN_TOL_M = 1e-9
 # --- Frames ----------------------------------------------------------------------------------------
 
 
-def _rot_z(yaw: float) -> np.ndarray:
+def rot_z(yaw: float) -> np.ndarray:
+    """The rotation by ``yaw`` [rad] about world +z."""
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
@@ -138,7 +130,7 @@ def skel_to_world(points_skel: np.ndarray, position_world: np.ndarray | tuple = 
     Returns:
         (..., 3) points [m] in the world frame.
     """
-    rot_world_from_skel = _rot_z(yaw) @ R_WORLD_FROM_SKEL
+    rot_world_from_skel = rot_z(yaw) @ R_WORLD_FROM_SKEL
     return np.asarray(points_skel, dtype=np.float64) @ rot_world_from_skel.T + np.asarray(position_world, float)
 
 
@@ -179,7 +171,7 @@ def _bones(skeleton: Skeleton) -> list[_Bone]:
     return bones
 
 
-def _clusters(skeleton: Skeleton) -> np.ndarray:
+def joint_clusters(skeleton: Skeleton) -> np.ndarray:
     """(J,) cluster label per joint: joints tied by zero-length or twin bones (always coincident) share one."""
     label = list(range(skeleton.num_joints))
 
@@ -283,376 +275,3 @@ def export_xml(spec: mujoco.MjSpec) -> str:
     except ValueError:
         spec.compile()
         return spec.to_xml()
-
-
-# --- Reading the compiled model --------------------------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class HumanLayout:
-    """Where a human's bodies, joints and geoms sit in a compiled model.
-
-    Attributes:
-        skeleton: the tree the human was built from.
-        name_prefix: its names' prefix.
-        body_ids: (J,) body id per skeleton joint.
-        qpos_adr: (J,) first qpos index of each joint (7 values for the root, 4 for a ball joint).
-        dof_ids: (D,) every dof index of the human (6 + 3 (J - 1)).
-        joint_limb: (J,) limb group index (into ``LIMBS``) per joint.
-        geom_limb: (ngeom,) limb group index per model geom; -1 for geoms that are not this human's.
-        joint_radius: (J,) radius [m] of the thickest human geom that has the joint (or a joint always
-            coincident with it) on its axis' ends: how deep the joint sits inside its own flesh.
-        limbs: the limb group names that the indices refer to.
-    """
-
-    skeleton: Skeleton
-    name_prefix: str
-    body_ids: np.ndarray
-    qpos_adr: np.ndarray
-    dof_ids: np.ndarray
-    joint_limb: np.ndarray
-    geom_limb: np.ndarray
-    joint_radius: np.ndarray
-    limbs: tuple[str, ...] = LIMBS
-
-    @classmethod
-    def from_model(cls, model: mujoco.MjModel, skeleton: Skeleton, name_prefix: str = "human") -> HumanLayout:
-        """Find the human named ``name_prefix`` (built by :func:`attach_human` from ``skeleton``) in ``model``."""
-        body_ids = np.array([_body_id(model, f"{name_prefix}/{n}", name_prefix) for n in skeleton.joint_names])
-        joint_ids = [model.body_jntadr[b] for b in body_ids]
-        qpos_adr = np.array([model.jnt_qposadr[i] for i in joint_ids])
-        dof_ids = np.concatenate([np.arange(model.body_dofadr[b], model.body_dofadr[b] + model.body_dofnum[b])
-                                  for b in body_ids])
-        joint_limb = np.array([LIMBS.index(limb) for limb in skeleton.limb_of_joints()])
-        geom_limb, child_of_geom = _human_geoms(model, skeleton, name_prefix)
-        radius = _joint_radius(model, skeleton, child_of_geom)
-        return cls(skeleton, name_prefix, body_ids, qpos_adr, dof_ids, joint_limb, geom_limb, radius)
-
-
-def _body_id(model: mujoco.MjModel, name: str, prefix: str) -> int:
-    body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
-    if body_id < 0:
-        prefixes = sorted({model.body(i).name.split("/")[0] for i in range(model.nbody) if "/" in model.body(i).name})
-        raise KeyError(f"model has no body {name!r}; human prefixes in the model: {', '.join(prefixes) or 'none'} "
-                       f"(was the human built from this skeleton with name_prefix={prefix!r}?)")
-    return body_id
-
-
-def _human_geoms(model: mujoco.MjModel, skeleton: Skeleton, prefix: str) -> tuple[np.ndarray, dict[int, int]]:
-    """Limb index per model geom (-1 if not this human's) and the bone's child joint of each human geom."""
-    geom_limb = np.full(model.ngeom, -1, dtype=int)
-    child_of_geom: dict[int, int] = {}
-    head = f"{prefix}/"
-    for g in range(model.ngeom):
-        name = model.geom(g).name
-        if not name.startswith(head) or "/" not in name[len(head):]:
-            continue
-        limb, joint = name[len(head):].split("/", 1)
-        if limb in LIMBS and joint in skeleton.joint_names:
-            geom_limb[g] = LIMBS.index(limb)
-            child_of_geom[g] = skeleton.index(joint)
-    return geom_limb, child_of_geom
-
-
-def _joint_radius(model: mujoco.MjModel, skeleton: Skeleton, child_of_geom: dict[int, int]) -> np.ndarray:
-    cluster = _clusters(skeleton)
-    cluster_radius = np.zeros(skeleton.num_joints)
-    for g, child in child_of_geom.items():
-        for j in (child, skeleton.parents[child]):
-            cluster_radius[cluster[j]] = max(cluster_radius[cluster[j]], float(model.geom_size[g, 0]))
-    return cluster_radius[cluster]
-
-
-# --- Replay ----------------------------------------------------------------------------------------
-
-
-class MotionClip(Protocol):
-    """What :class:`HumanReplay` needs of a clip (a :class:`~unimask.data.synthetic.Clip`, a BVHMotion, ...)."""
-
-    @property
-    def fps(self) -> float: ...  # [Hz]
-
-    @property
-    def local_rot(self) -> np.ndarray: ...  # (T, J, 3, 3)
-
-    @property
-    def root_pos(self) -> np.ndarray: ...  # (T, 3) [m], skeleton frame
-
-
-class HumanReplay:
-    """Kinematic replay of a clip on the MJCF human: the human follows the data, it is never simulated.
-
-    :meth:`set_time` writes the pose at any time into ``data.qpos`` (free root + ball joints), zeroes the
-    human's ``qvel`` and runs ``mj_kinematics``; call it every control step (and again after physics steps,
-    which may nudge the human on contact). Rotations are slerped between frames, the root is interpolated
-    linearly, so any control rate works with any clip rate.
-
-    Args:
-        model: compiled model containing the human.
-        data: its data.
-        skeleton: the tree the human was built from (and the clip is on).
-        clip: the motion, in the skeleton's y-up frame.
-        name_prefix: the human's name prefix.
-        position_world: (3,) placement of the clip's origin in the world [m].
-        yaw: placement rotation about world +z [rad].
-    """
-
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, skeleton: Skeleton, clip: MotionClip, *,
-                 name_prefix: str = "human", position_world: np.ndarray | tuple = (0.0, 0.0, 0.0),
-                 yaw: float = 0.0) -> None:
-        self.model, self.data, self.skeleton = model, data, skeleton
-        self.layout = HumanLayout.from_model(model, skeleton, name_prefix)
-        self.fps = float(clip.fps)
-        self._quat_body, self._root_skel = _replay_tracks(skeleton, clip)
-        adr = self.layout.qpos_adr
-        self._root_qpos = adr[0] + np.arange(7)
-        self._ball_qpos = (adr[1:, None] + np.arange(4)).reshape(-1)  # ball quaternions, joints 1..J-1
-        self.place(position_world, yaw)
-
-    @property
-    def num_frames(self) -> int:
-        return self._root_skel.shape[0]
-
-    @property
-    def duration(self) -> float:
-        """Length of the clip [s] (frames / fps, as ``Clip.duration``); later times hold the last frame."""
-        return self.num_frames / self.fps
-
-    def place(self, position_world: np.ndarray | tuple, yaw: float = 0.0) -> None:
-        """Set the placement: the clip's origin at ``position_world`` [m], turned by ``yaw`` [rad] about +z."""
-        position = np.asarray(position_world, dtype=np.float64)
-        if position.shape != (3,) or not np.isfinite(position).all() or not math.isfinite(yaw):
-            raise ValueError(f"place: expected a finite (3,) position [m] and yaw [rad], got {position_world}, {yaw}")
-        self.position_world, self.yaw = position, float(yaw)
-        self._rot_world_from_skel = _rot_z(yaw) @ R_WORLD_FROM_SKEL
-        self._quat_yaw = np.array([math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)])
-
-    def set_time(self, t: float) -> None:
-        """Write the pose at time ``t`` [s] (clamped to the clip) into qpos, zero the human's qvel, run kinematics."""
-        quat_body, root_skel = self._sample(t)
-        root_world = self.position_world + self._rot_world_from_skel @ root_skel
-        root_quat = np.empty(4)
-        mujoco.mju_mulQuat(root_quat, self._quat_yaw, quat_body[0])
-        self.data.qpos[self._root_qpos] = np.concatenate([root_world, root_quat])
-        self.data.qpos[self._ball_qpos] = quat_body[1:].reshape(-1)
-        self.data.qvel[self.layout.dof_ids] = 0.0
-        mujoco.mj_kinematics(self.model, self.data)
-
-    def joint_positions_world(self) -> np.ndarray:
-        """(J, 3) joint positions [m] in the world, from ``data.xpos`` (valid after :meth:`set_time`)."""
-        return self.data.xpos[self.layout.body_ids].copy()
-
-    def _sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(J, 4) body quaternions and (3,) root position [m, skeleton frame] at time t [s]."""
-        if not math.isfinite(t):
-            raise ValueError(f"set_time: t must be finite [s], got {t}")
-        frame = min(max(t * self.fps, 0.0), self.num_frames - 1.0)
-        i0 = min(int(math.floor(frame + 1e-9)), self.num_frames - 1)  # snap to a frame a rounding error away
-        i1 = min(i0 + 1, self.num_frames - 1)
-        alpha = min(max(frame - i0, 0.0), 1.0)
-        if alpha <= 1e-9:
-            return self._quat_body[i0], self._root_skel[i0]
-        quat = slerp(self._quat_body[i0], self._quat_body[i1], alpha)
-        root = (1.0 - alpha) * self._root_skel[i0] + alpha * self._root_skel[i1]
-        return quat, root
-
-
-def _replay_tracks(skeleton: Skeleton, clip: MotionClip) -> tuple[np.ndarray, np.ndarray]:
-    """Per-frame MuJoCo body quaternions (T, J, 4) and root positions (T, 3) [m] in the skeleton frame.
-
-    A body's MuJoCo frame is the world image of its skeleton frame, composed with the fixed map:
-    ``Q_j = A G_j R^T`` (A: placement rotation, R: :data:`R_WORLD_FROM_SKEL`), so the ball joint's rotation is
-    ``R L_j R^T`` and the free joint's is ``Rz(yaw) R L_root R^T`` (the yaw is applied at replay).
-    """
-    clip_skeleton = getattr(clip, "skeleton", None)
-    if clip_skeleton is not None and _tree_differs(skeleton, clip_skeleton):
-        raise ValueError(f"clip is on skeleton {clip_skeleton.name!r} ({clip_skeleton.num_joints} joints), the human "
-                         f"on {skeleton.name!r} ({skeleton.num_joints} joints): names, parents or offsets differ")
-    if getattr(clip, "frame_offsets", None) is not None:
-        raise ValueError("clip has per-frame bone offsets (position channels on non-root joints); "
-                         "the rigid MJCF human cannot replay it")
-    local_rot = np.asarray(clip.local_rot, dtype=np.float64)
-    root_pos = np.asarray(clip.root_pos, dtype=np.float64)
-    joints = skeleton.num_joints
-    if local_rot.ndim != 4 or local_rot.shape[1:] != (joints, 3, 3) or root_pos.shape != (local_rot.shape[0], 3):
-        raise ValueError(f"clip has local_rot {local_rot.shape} and root_pos {root_pos.shape}; skeleton "
-                         f"{skeleton.name!r} needs (T, {joints}, 3, 3) and (T, 3)")
-    if local_rot.shape[0] == 0:
-        raise ValueError("clip has no frames")
-    if not (math.isfinite(clip.fps) and clip.fps > 0):
-        raise ValueError(f"clip fps must be a positive number [Hz], got {clip.fps}")
-    rot_body = R_WORLD_FROM_SKEL @ local_rot @ R_WORLD_FROM_SKEL.T
-    return matrix_to_quat(rot_body), root_pos + skeleton.offsets[0]
-
-
-def _tree_differs(a: Skeleton, b: Skeleton) -> bool:
-    """True if two skeletons differ in what the MJCF human is built from (the predicted subset may differ)."""
-    return (a.joint_names != b.joint_names or a.parents != b.parents
-            or not np.allclose(a.offsets, b.offsets, atol=1e-9))
-
-
-# --- Contacts --------------------------------------------------------------------------------------
-
-
-def human_contacts(model: mujoco.MjModel, data: mujoco.MjData, *, name_prefix: str = "human") -> list[tuple[str, str]]:
-    """Contacts between the human's geoms and any other geom, from ``data.contact`` (after collision detection).
-
-    Returns:
-        One ``(human_geom_name, other_geom_name)`` per active contact (unnamed geoms appear as ``geom<id>``).
-    """
-    head = f"{name_prefix}/"
-    pairs = []
-    for contact in data.contact[: data.ncon]:
-        names = [model.geom(int(g)).name or f"geom{int(g)}" for g in (contact.geom1, contact.geom2)]
-        human = [name.startswith(head) for name in names]
-        if human[0] != human[1]:
-            pairs.append((names[0], names[1]) if human[0] else (names[1], names[0]))
-    return pairs
-
-
-# --- Human3.6M exp-map files as clips -----------------------------------------------------------------
-
-
-def _check_sample_rate(sample_rate: int) -> None:
-    if not (isinstance(sample_rate, int) and sample_rate >= 1):
-        raise ValueError(f"sample_rate must be a positive integer, got {sample_rate!r}")
-
-
-def _ground(skeleton: Skeleton, local_rot: np.ndarray, root_pos: np.ndarray, *, start_at_origin: bool = False) -> None:
-    """In place: shift ``root_pos`` so that the take's lowest joint touches y = 0 (and, with
-    ``start_at_origin``, its first frame stands above the origin)."""
-    if start_at_origin:
-        root_pos[:, [0, 2]] -= root_pos[0, [0, 2]]
-    root_pos[:, 1] -= fk(skeleton, local_rot, root_pos)[..., 1].min()
-
-def load_h36m_clip(path: str | Path, sample_rate: int = 2) -> Clip:
-    """A Human3.6M exp-map file as a replayable clip with local rotations, at 50 / ``sample_rate`` Hz.
-
-    Local rotations are ``R(-r)`` (the release is written for row-vector FK, see :mod:`unimask.data.expmap`);
-    the root is integrated from the per-frame deltas at 50 Hz, then every ``sample_rate``-th frame is kept
-    (2 gives the 25 Hz of the benchmarks). The clip is shifted vertically so that its lowest joint over the
-    whole take touches the ground plane y = 0 (the release's root starts at the origin).
-
-    Args:
-        path: ``.../S<k>/<action>_<subaction>.txt``.
-        sample_rate: keep every n-th frame (a positive integer).
-
-    Returns:
-        A :class:`~unimask.data.synthetic.Clip` on the Human3.6M tree, named ``<subject>_<file stem>``
-        (e.g. "S5_walking_1"), with the source in ``meta``.
-    """
-    _check_sample_rate(sample_rate)
-    path = Path(path)
-    rows = read_expmap_file(path, VALUES_PER_ROW)
-    skeleton = h36m_skeleton(22)
-    local_rot = expmap_to_matrix(-rows[:, 3:].reshape(-1, skeleton.num_joints, 3))
-    root_rot, root_pos = integrate_root(rows)
-    local_rot[:, 0] = root_rot
-    local_rot, root_pos = local_rot[::sample_rate], root_pos[::sample_rate] * 1e-3
-    _ground(skeleton, local_rot, root_pos)
-    action, _, take = path.stem.rpartition("_")
-    meta = {"source": str(path), "subject": path.parent.name, "action": action, "subaction": take,
-            "sample_rate": sample_rate}
-    return Clip(f"{path.parent.name}_{path.stem}", skeleton, RECORDED_FPS / sample_rate, local_rot, root_pos,
-                meta=meta)
-
-
-
-def load_cmu_clip(path: str | Path, sample_rate: int = 2) -> Clip:
-    """A CMU-Mocap exp-map file (the benchmark's release, 38 joints) as a replayable clip, at 50 /
-    ``sample_rate`` Hz, on :func:`~unimask.skeleton.cmu_skeleton` (38 joints, all predicted).
-
-    The release's root triple is the absolute position (in its length unit, 0.07 m), its first joint the
-    root's rotation; local rotations are ``R(-r)`` as for Human3.6M. The clip is shifted so that its lowest
-    joint over the take touches the ground plane, and its start sits above the origin.
-    """
-    from unimask.data import cmu
-
-    _check_sample_rate(sample_rate)
-    path = Path(path)
-    rows = read_expmap_file(path, cmu.VALUES_PER_ROW)[::sample_rate]
-    skeleton = cmu_skeleton(38)
-    local_rot = expmap_to_matrix(-rows[:, 3:].reshape(-1, skeleton.num_joints, 3))
-    root_pos = rows[:, 0:3] * cmu.UNIT_M
-    _ground(skeleton, local_rot, root_pos, start_at_origin=True)
-    action, _, take = path.stem.rpartition("_")
-    meta = {"source": str(path), "split": path.parent.parent.name, "action": action, "take": take,
-            "sample_rate": sample_rate}
-    return Clip(f"cmu_{path.stem}", skeleton, cmu.RECORDED_FPS / sample_rate, local_rot, root_pos, meta=meta)
-
-
-def bvh_clip(motion, name: str, up_axis: str = "y", family: str = "") -> Clip:
-    """A :class:`~unimask.data.bvh.BVHMotion` as a replayable clip on its own tree (End Sites included).
-
-    Files with position channels on every joint (the Bandai-Namco set) give the human the bone lengths of
-    the first frame's channels: their static OFFSET lines do not describe the body (there they place the
-    hips 4.5 m from the root). Where those channels move a joint over the take, it must be the only child of
-    a root that stays put (Bandai-Namco's ``joint_Root`` above ``Hips``): its motion becomes the root's
-    translation. Any other joint whose offset varies by more than 1 cm is refused: the rigid MJCF human
-    cannot stretch its bones.
-
-    The clip is turned to y up (``up_axis = "z"``: rotated -90 deg about x), shifted so that its lowest
-    joint over the take touches the ground and its start stands above the origin.
-
-    Args:
-        motion: the file as :func:`unimask.data.bvh.read_bvh` read it (lengths in metres).
-        name: the clip's name.
-        up_axis: the file's vertical axis, "y" (CMU, LaFAN1, Bandai-Namco) or "z".
-        family: the tree's name for :func:`unimask.skeleton.joint_map` ("cmu", "lafan1", "bandai"); "" keeps
-            the file's.
-    """
-    if up_axis not in ("y", "z"):
-        raise ValueError(f"up_axis must be 'y' or 'z', got {up_axis!r}")
-    skeleton = motion.skeleton
-    local_rot, root_pos = np.array(motion.local_rot), np.array(motion.root_pos)
-    if motion.frame_offsets is not None:
-        frame_offsets = np.array(motion.frame_offsets)
-        root_pos = root_pos + frame_offsets[:, 0]
-        frame_offsets[:, 0] = 0.0
-        moving = np.flatnonzero(np.abs(frame_offsets - frame_offsets[:1]).max(axis=(0, 2)) > 0.01)
-        children = skeleton.children(0)
-        root_still = np.ptp(root_pos, axis=0).max() < 1e-9 and np.abs(local_rot[:, 0] - local_rot[:1, 0]).max() < 1e-9
-        if len(moving) and not (list(moving) == list(children) == [children[0]] and root_still):
-            names = ", ".join(skeleton.joint_names[j] for j in moving)
-            raise ValueError(f"the file's per-frame bone offsets of {names} vary by more than 1 cm over the take; "
-                             "the rigid MJCF human needs constant bone lengths")
-        for j in moving:  # the root's only child carries the body: its offset becomes the root's translation
-            root_pos = root_pos + np.einsum("tij,tj->ti", local_rot[:, 0], frame_offsets[:, j])
-            frame_offsets[:, j] = 0.0
-        skeleton = Skeleton(skeleton.name, skeleton.joint_names, skeleton.parents, frame_offsets[0], skeleton.predicted)
-    if up_axis == "z":  # world z-up -> skeleton y-up: -90 deg about x
-        turn = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
-        local_rot[:, 0] = turn @ local_rot[:, 0]
-        root_pos = root_pos @ turn.T
-    if family:
-        skeleton = Skeleton(family, skeleton.joint_names, skeleton.parents, skeleton.offsets, skeleton.predicted)
-    _ground(skeleton, local_rot, root_pos, start_at_origin=True)
-    return Clip(name, skeleton, motion.fps, local_rot, root_pos, meta={"bvh_scale_m": motion.scale})
-
-def smooth_clip(clip: Clip, cutoff_hz: float, order: int = 4) -> Clip:
-    """``clip`` low-pass filtered: a zero-phase Butterworth filter (``scipy.signal.sosfiltfilt``) of order
-    ``order`` at ``cutoff_hz`` on every joint's local rotation (as a sign-continuous quaternion, renormalised)
-    and on the root position.
-
-    Why: Human3.6M's wrist and hand-end angles jitter by centimetres per frame at the hand's end, which a
-    gripper closing on a held object cannot follow; mocap pipelines low-pass their markers at a few Hz for the
-    same reason. ``cutoff_hz`` must lie below the Nyquist frequency ``clip.fps / 2``.
-    """
-    from scipy.signal import butter, sosfiltfilt
-    from scipy.spatial.transform import Rotation
-
-    nyquist = clip.fps / 2.0
-    if not 0.0 < cutoff_hz < nyquist:
-        raise ValueError(f"cutoff must be in (0, {nyquist:g}) Hz (half the clip's {clip.fps:g} fps), got {cutoff_hz}")
-    frames, joints = clip.local_rot.shape[:2]
-    sos = butter(order, cutoff_hz / nyquist, output="sos")
-    padlen = min(3 * (2 * len(sos) + 1), frames - 1)  # sosfiltfilt's default, cut to what a short clip allows
-    quat = Rotation.from_matrix(clip.local_rot.reshape(-1, 3, 3)).as_quat().reshape(frames, joints, 4)
-    flips = np.sign(np.sum(quat[1:] * quat[:-1], axis=-1, keepdims=True))  # q and -q are one rotation
-    quat[1:] *= np.cumprod(np.where(flips == 0, 1.0, flips), axis=0)
-    quat = sosfiltfilt(sos, quat, axis=0, padlen=padlen)
-    quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
-    local_rot = Rotation.from_quat(quat.reshape(-1, 4)).as_matrix().reshape(frames, joints, 3, 3)
-    root_pos = sosfiltfilt(sos, clip.root_pos, axis=0, padlen=padlen)
-    meta = {**clip.meta, "smooth_hz": cutoff_hz}
-    return dataclasses.replace(clip, local_rot=local_rot, root_pos=root_pos, meta=meta)

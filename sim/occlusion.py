@@ -43,7 +43,8 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from sim.human import VISUAL_GEOM_GROUP, HumanLayout
+from sim.human import VISUAL_GEOM_GROUP
+from sim.human_replay import HumanLayout
 from unimask.skeleton import Skeleton
 
 __all__ = [

@@ -315,7 +315,7 @@ def _reach_draws(seed: int, distribution: str) -> dict[str, Any]:
 
 
 def _recorded_motion(motion: MotionConfig, data_root: str | Path | None) -> Clip:
-    from sim.human import load_cmu_clip, load_h36m_clip, smooth_clip
+    from sim.clips import load_cmu_clip, load_h36m_clip, smooth_clip
 
     path = _recorded_path(motion, data_root)
     clip = _bvh_motion(motion, path) if motion.source == "bvh" else \
@@ -350,7 +350,7 @@ def _recorded_path(motion: MotionConfig, data_root: str | Path | None) -> Path:
 def _bvh_motion(motion: MotionConfig, path: Path) -> Clip:
     """A BVH file as a clip on its own tree, named by its family (for the joint aliases), with the user's
     ``joint_map`` in ``meta``; a tree that cannot be mapped onto the predictors' joints is an error."""
-    from sim.human import bvh_clip
+    from sim.clips import bvh_clip
     from unimask.data.bvh import read_bvh
 
     bvh = read_bvh(path, scale=motion.scale_m or None)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.human import bvh_clip
+from sim.clips import bvh_clip
 from sim.scenario import make_motion, parse_scenario
 from sim.tasks.common import PerceptionConfig
 from sim.tasks.teleop import TeleopConfig, TeleopTask

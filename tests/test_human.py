@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from sim.clips import load_cmu_clip, load_h36m_clip, smooth_clip
 from sim.human import (
     HUMAN_CONAFFINITY,
     HUMAN_CONTYPE,
@@ -17,17 +18,12 @@ from sim.human import (
     R_WORLD_FROM_SKEL,
     ROBOT_CONAFFINITY,
     ROBOT_CONTYPE,
-    HumanLayout,
-    HumanReplay,
     attach_human,
     build_human_spec,
     export_xml,
-    human_contacts,
-    load_cmu_clip,
-    load_h36m_clip,
     skel_to_world,
-    smooth_clip,
 )
+from sim.human_replay import HumanLayout, HumanReplay, human_contacts
 from unimask.data.bvh import BVHMotion, read_bvh
 from unimask.data.synthetic import Clip, idle, reach_handover
 from unimask.skeleton import Skeleton, cmu_skeleton, fk, h36m_skeleton

@@ -6,7 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.human import VISUAL_GEOM_GROUP, HumanReplay, build_human_spec
+from sim.human import VISUAL_GEOM_GROUP, build_human_spec
+from sim.human_replay import HumanReplay
 from sim.occlusion import (
     Camera,
     Cameras,

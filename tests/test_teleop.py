@@ -91,7 +91,7 @@ def test_a_cmu_clip_is_mapped_onto_the_predictors_joints():
     mapped by name (or alias), so the oracle reconstructs and forecasts it exactly and the avatar follows."""
     if not CMU_WALK.is_file():
         pytest.skip(f"CMU-Mocap fixture {CMU_WALK} is absent (it lives in the shared data folder, not the repo)")
-    from sim.human import load_cmu_clip
+    from sim.clips import load_cmu_clip
     from unimask.skeleton import h36m_skeleton, joint_map
 
     clip = load_cmu_clip(CMU_WALK)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.human import load_h36m_clip, smooth_clip
+from sim.clips import load_h36m_clip, smooth_clip
 
 
 def offers(path: Path, side: str, offer_m: float, min_s: float, smooth_hz: float) -> list[dict]:

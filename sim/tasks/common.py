@@ -19,7 +19,8 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from sim.human import R_WORLD_FROM_SKEL, HumanLayout
+from sim.human import R_WORLD_FROM_SKEL
+from sim.human_replay import HumanLayout
 from sim.occlusion import (
     Camera,
     Cameras,
@@ -291,7 +292,7 @@ class OracleTrack:
     times past the clip hold its last frame, as the replay does.
 
     Args:
-        replay: the task's :class:`sim.human.HumanReplay` (its pose is restored to t = 0 afterwards).
+        replay: the task's :class:`sim.human_replay.HumanReplay` (its pose is restored to t = 0 afterwards).
         predicted: the skeleton's predicted joint indices.
         t_pred: forecast frames.
         fps: forecast frame rate [Hz].

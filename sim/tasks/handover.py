@@ -55,7 +55,7 @@ import mujoco
 import numpy as np
 
 from sim.assets import PANDA, RobotAdapter
-from sim.human import human_contacts
+from sim.human_replay import human_contacts
 from sim.retarget import ArmRetargeter
 from sim.safety import SafetyMonitor, SsmParameters, subtree_geoms
 from sim.tasks.common import (

@@ -14,7 +14,8 @@ import threadpoolctl
 import torch
 
 from sim.assets import RobotAdapter, load_scene_spec
-from sim.human import HumanReplay, MotionClip, attach_human
+from sim.human import attach_human
+from sim.human_replay import HumanReplay, MotionClip
 from unimask.skeleton import Skeleton
 
 __all__ = ["Scene", "build_scene"]
