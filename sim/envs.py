@@ -37,13 +37,13 @@ from sim.tasks.common import PerceptionConfig
 from sim.tasks.handover import HandoverConfig, HandoverTask
 from sim.tasks.teleop import TeleopConfig, TeleopTask
 from unimask.data.synthetic import make_clip, reach_handover
-from unimask.skeleton import h36m_skeleton
 
 __all__ = ["HandoverEnv", "TeleopEnv"]
 
 WORKSPACE_M = 4.0  # positions are clipped to ±this [m] (the scene is a few metres across)
 SHAPING_CAP_M = 2.0  # the shaping potential's range [m]
 STEP_COST = 0.01
+FORECAST_FRAMES = 25  # forecast frames observed (1 s at the 25 Hz control rate)
 OUTCOME_REWARD = {"success": 10.0, "contact": -10.0, "drop": -10.0, "timeout": 0.0}
 
 
@@ -60,7 +60,7 @@ class _TestbedEnv(gym.Env):
                  render_mode: str | None, steps_total: int) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.skeleton = h36m_skeleton(22)
+        self.skeleton = self.task.skeleton  # the predictor's: its joints are observed, its predicted ones forecast
         self.history, self.include_prediction, self.flatten = history, include_prediction, flatten
         self.render_mode, self.steps_total = render_mode, steps_total
         joints, predicted = self.skeleton.num_joints, self.skeleton.num_predicted
@@ -68,7 +68,7 @@ class _TestbedEnv(gym.Env):
                "robot": robot_space, "time": _box((1,), 0.0, 1.0)}
         if include_prediction:
             obs["reconstruction"] = _box((predicted * 3,))
-            obs["forecast"] = _box((25, predicted * 3))
+            obs["forecast"] = _box((FORECAST_FRAMES, predicted * 3))
         self.dict_space = spaces.Dict(obs)
         self.observation_space = spaces.flatten_space(self.dict_space) if flatten else self.dict_space
         self._renderer = None
@@ -89,7 +89,7 @@ class _TestbedEnv(gym.Env):
                "time": np.array([min(self.task.step_index / self.steps_total, 1.0)])}
         if self.include_prediction:
             obs["reconstruction"] = self._percept.now.ravel()
-            obs["forecast"] = self._percept.future[:25].reshape(25, -1)
+            obs["forecast"] = self._percept.future[:FORECAST_FRAMES].reshape(FORECAST_FRAMES, -1)
         obs = {k: np.clip(np.asarray(v, np.float32), self.dict_space[k].low, self.dict_space[k].high)
                for k, v in obs.items()}
         return spaces.flatten(self.dict_space, obs) if self.flatten else obs
@@ -167,11 +167,11 @@ class HandoverEnv(_TestbedEnv):
             self.perception = PerceptionConfig(line_of_sight=line_of_sight, burst_p=burst_p, noise_m=noise_m)
             self.predictor_name, self.randomize = predictor, randomize
             self._build(reach_handover(duration=13.5, seed=0), 0)
-        steps = int(round(self.config.timeout_s * self.task.control_hz))
-        robot = spaces.Box(np.float32(-WORKSPACE_M), np.float32(WORKSPACE_M), (7 + 7 + 1 + 3,), np.float32)
+        arm = len(self.task.arm.arm_joints)  # 7 for the Panda; a robot by path may have another count
+        robot = spaces.Box(np.float32(-WORKSPACE_M), np.float32(WORKSPACE_M), (arm + arm + 1 + 3,), np.float32)
         super().__init__(history=history, include_prediction=include_prediction, robot_space=robot,
-                         flatten=flatten, render_mode=render_mode, steps_total=steps)
-        self.action_space = spaces.Box(-1.0, 1.0, (8,), np.float32)
+                         flatten=flatten, render_mode=render_mode, steps_total=self.task.steps_total)
+        self.action_space = spaces.Box(-1.0, 1.0, (arm + 1,), np.float32)
 
     def _build(self, clip, seed: int) -> None:
         self._use(HandoverTask(clip, clip.skeleton, self.perception, self.predictor_name, self.config, seed=seed))
