@@ -13,7 +13,7 @@ import torch
 from unimask.cli import main
 from unimask.data import lafan1 as L
 from unimask.lafan1_metrics import interpolation, l2p, l2q, npss, truth, zero_velocity
-from unimask.lafan1_model import InbetweenPredictor, features_to_pose, window_features
+from unimask.lafan1_model import InbetweenPredictor, features_to_pose, load_inbetween, window_features
 from unimask.model import UniMaskM
 from unimask.rotations import quat_to_matrix
 from unimask.skeleton import Skeleton
@@ -207,7 +207,6 @@ def test_cli_rejects_too_long_transitions_naming_the_option(lafan_folder, capsys
 
 
 def test_training_smoke_run_writes_a_self_describing_checkpoint(lafan_folder, tmp_path):
-    from unimask.lafan1_model import load_inbetween
     from unimask.train import load_train_config, train
 
     text = (Path(__file__).parents[1] / "configs" / "lafan1-inbetween.toml").read_text()
@@ -254,3 +253,28 @@ def test_an_inbetweening_window_scores_its_transition_only():
     scored = scored_entries(visible, task)
     assert scored[0, :, 0].nonzero().flatten().tolist() == list(range(10, 15))  # not the 14 frames after frame 15
     assert scored[1, :, 0].nonzero().flatten().tolist() == list(range(10, 30))
+
+
+SHIPPED_LAFAN1 = Path(__file__).resolve().parents[1] / "assets" / "checkpoints" / "lafan1-inbetween.pt"
+
+
+def test_the_shipped_lafan1_checkpoint_describes_itself_and_fills_a_transition():
+    """assets/checkpoints/lafan1-inbetween.pt: small, self-describing (config, data, licence, command), on
+    LaFAN1's 22 joints, and it fills a 30-frame transition of a window on its own skeleton with a finite,
+    sign-continuous pose (a slow walk: every joint gently turning, the root moving forward)."""
+    assert SHIPPED_LAFAN1.stat().st_size < 20e6
+    predictor = load_inbetween("lafan1-inbetween")
+    meta = predictor.meta
+    assert predictor.skeleton.num_joints == 22 and predictor.window == 56
+    assert meta["data"]["dataset"] == "lafan1" and "CC BY-NC-ND" in meta["data"]["licence"]
+    assert "unimask train configs/lafan1-inbetween-ft.toml" in meta["train_command"]
+    frames, joints = 65, predictor.skeleton.num_joints
+    t = np.linspace(0.0, 1.0, frames)[None, :, None]
+    angle = 0.2 * np.sin(2 * np.pi * t + np.arange(joints)[None, None, :])  # (1, T, J) [rad] about the x axis
+    local = np.concatenate([np.cos(angle / 2)[..., None], np.sin(angle / 2)[..., None],
+                            np.zeros((1, frames, joints, 2))], -1)
+    root = np.stack([np.zeros(frames), np.full(frames, 0.9), 1.2 * np.linspace(0, 65 / 30, frames)], -1)[None]
+    windows = L.prepare_windows(local, root, predictor.skeleton)
+    out = predictor(windows, 30)
+    assert out.global_pos.shape == (1, 30, joints, 3) and np.isfinite(out.global_pos).all()
+    assert (np.sum(out.global_quat[:, 1:] * out.global_quat[:, :-1], -1) > 0).all()  # no sign flips

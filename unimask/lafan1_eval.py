@@ -130,5 +130,6 @@ def markdown_table(result: dict) -> str:
         pub_interp = {m: [None if c is None else PUBLISHED["interpolation"][m][c] for c in cols] for m in interp}
         for name, row in PUBLISHED.items():
             picked = {m: [None if c is None else row[m][c] for c in cols] for m in row}
-            lines.append(f"| {name} (published) | {metric} | " + " | ".join(cells(picked, pub_interp, metric)) + " |")
+            label = name if "(" in name else f"{name} (published)"
+            lines.append(f"| {label} | {metric} | " + " | ".join(cells(picked, pub_interp, metric)) + " |")
     return "\n".join(lines)
