@@ -254,7 +254,8 @@ def test_every_shipped_checkpoint_loads_through_the_guarded_reader():
 
     for name in shipped_checkpoints():
         model, meta = load_checkpoint(name)
-        assert meta["skeleton"].name == "h36m" and model.config.window == meta["window"]
+        expected = "lafan1" if name.startswith("lafan1") else "h36m"
+        assert meta["skeleton"].name == expected and model.config.window == meta["window"]
 
 
 # --- output paths -----------------------------------------------------------------------------------------

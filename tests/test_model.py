@@ -19,9 +19,8 @@ VARIANTS = {
     "temporal_mlp_on_motion": {"temporal_mlp_input": "motion"},
     "linear_skip": {"linear_skip_rank": 8},
     "relative_input": {"relative_input_gain": 10.0, "linear_skip_rank": 8},
-    "anchored": {"anchor_observed": True, "temporal_mlp_input": "motion"},
-    "linear_spatial_temporal_mlp": {"temporal_mlp_input": "motion", "temporal_mlp_spatial": "per_frame",
-                                    "temporal_mlp_norm": False, "use_dct": False},
+    "spatial_temporal_mlp": {"temporal_mlp_input": "motion", "temporal_mlp_spatial": "per_frame",
+                             "use_dct": False},
     "causal": {"causal": True, "use_dct": False},
     "no_encoder": {"encoder_depth": 0},
     "no_decoder": {"decoder_depth": 0},
@@ -99,7 +98,7 @@ def test_other_skeletons_and_channels():
     assert UniMaskM(cfg, skeleton)(x, visible).shape == (2, cfg.window, skeleton.num_predicted, 6)
 
 
-@pytest.mark.parametrize("variant", ["default", "temporal_mlp_on_motion", "linear_spatial_temporal_mlp", "linear_skip",
+@pytest.mark.parametrize("variant", ["default", "temporal_mlp_on_motion", "spatial_temporal_mlp", "linear_skip",
                                      "relative_input"])
 def test_untrained_model_predicts_reference_and_keeps_units(variant):
     cfg = _small(**VARIANTS[variant])
@@ -113,25 +112,6 @@ def test_untrained_model_predicts_reference_and_keeps_units(variant):
     torch.testing.assert_close(pred[visible], (x * scale + offset)[visible], rtol=1e-5, atol=1e-3)
     last = (x * scale + offset)[:, cfg.window // 3 - 1]
     torch.testing.assert_close(pred[:, -1], last, rtol=1e-5, atol=1e-3)
-
-
-def test_anchored_output_passes_through_observations_and_holds_the_shift():
-    torch.manual_seed(0)
-    cfg = _small(anchor_observed=True)
-    model = UniMaskM(cfg, SKELETON).eval()
-    with torch.no_grad():
-        for p in model.parameters():
-            p.add_(0.05 * torch.randn_like(p))
-        x, visible = _inputs(cfg)
-        pred = model(x, visible)
-        free = UniMaskM(cfg.replace(anchor_observed=False), SKELETON).eval()
-        free.load_state_dict(model.state_dict())
-        unanchored = free(x, visible)
-    torch.testing.assert_close(pred[visible], x[visible], rtol=0, atol=1e-5)
-    assert not torch.allclose(unanchored[visible], x[visible], atol=1e-3)  # the weights are not trivially exact
-    last = cfg.window // 3 - 1  # forecast: every future frame is shifted by the last observed frame's miss
-    shift = x[:, last] - unanchored[:, last]
-    torch.testing.assert_close(pred[:, last + 1 :], unanchored[:, last + 1 :] + shift[:, None], rtol=0, atol=1e-5)
 
 
 def test_normalisation_is_equivariant():
@@ -327,3 +307,16 @@ def test_load_dataclass_is_strict(tmp_path):
     bad.write_text("dim = = 3\n")
     with pytest.raises(ConfigError, match="bad.toml"):
         load_toml(bad)
+
+
+def test_a_checkpoint_recording_a_removed_option_loads_only_at_its_neutral_value(tmp_path):
+    """anchor_observed and temporal_mlp_norm left ModelConfig (no shipped recipe or paper ablation used
+    them); the shipped checkpoints record them at the neutral values and load, another value is refused."""
+    from unimask.config import REMOVED_MODEL_OPTIONS, model_config_from_dict
+
+    record = {**dataclasses.asdict(_small()), **REMOVED_MODEL_OPTIONS}
+    assert model_config_from_dict(record) == _small()
+    with pytest.raises(ValueError, match="model option anchor_observed = True was removed; .*commit ca88e48"):
+        model_config_from_dict({**record, "anchor_observed": True})
+    with pytest.raises(ValueError, match="unknown field"):
+        model_config_from_dict({**record, "wings": 2})

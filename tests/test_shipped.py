@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from unimask.baselines import ZeroVelocity
-from unimask.config import ModelConfig
+from unimask.config import model_config_from_dict
 from unimask.evaluate import EvalSpec, evaluate, load_test_sequences
 from unimask.online import SHIPPED_DIR, load_predictor, shipped_checkpoints
 from unimask.train import load_train_config
@@ -58,7 +58,7 @@ def test_shipped_checkpoint_names_a_repo_config_with_its_architecture(name):
         assert config_path.is_file(), f"{name} was trained by {member['train_command']!r}, but {config_path} is gone"
         cfg = load_train_config(config_path)
         # Built as load_checkpoint builds it: an option newer than the checkpoint takes its default.
-        assert ModelConfig(**member["model_config"]) == cfg.model
+        assert model_config_from_dict(member["model_config"]) == cfg.model
         assert cfg.optim.steps >= member["step"]
 
 

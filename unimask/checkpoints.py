@@ -13,13 +13,12 @@ imports the model and :class:`unimask.ensemble.Ensemble`, which import nothing o
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Iterable
 from pathlib import Path
 
 import torch
 
-from unimask.config import ModelConfig
+from unimask.config import ModelConfig, model_config_from_dict
 from unimask.ensemble import Ensemble
 from unimask.fileio import atomic_write
 from unimask.model import UniMaskM
@@ -152,14 +151,12 @@ def _skeleton_of(path: Path, state: dict) -> Skeleton:
 def _config_of(path: Path, state: dict) -> ModelConfig:
     """The recorded model config; a checkpoint from before an option existed has that option's default."""
     raw = state["model_config"]
-    known = {f.name for f in dataclasses.fields(ModelConfig)}
-    if not isinstance(raw, dict) or (unknown := sorted(set(raw) - known)):
-        what = f"unknown field(s) {', '.join(unknown)}" if isinstance(raw, dict) else f"a {type(raw).__name__}"
-        raise CheckpointError(f"{path}: field 'model_config' has {what}; expected ModelConfig fields")
+    if not isinstance(raw, dict):
+        raise CheckpointError(f"{path}: field 'model_config' has a {type(raw).__name__}; expected ModelConfig fields")
     try:
-        return ModelConfig(**raw)
+        return model_config_from_dict(raw)
     except (TypeError, ValueError) as err:
-        raise CheckpointError(f"{path}: field 'model_config' is invalid: {err}") from None
+        raise CheckpointError(f"{path}: field 'model_config': {err}") from None
 
 
 # --- ensembles ------------------------------------------------------------------------------------------

@@ -69,18 +69,12 @@ class ModelConfig:
         temporal_mlp_spatial: each Temporal-MLP block also mixes joints and channels after the time mixing,
             as siMLPe's spatial layers do: "none", "shared" (one linear map over J·C for all frames) or
             "per_frame" (one per frame, so each horizon gets its own correction).
-        temporal_mlp_norm: LayerNorm in each Temporal-MLP block (siMLPe's); False = a per-feature gain only,
-            so that a block's correction can scale with the motion (a linear extrapolation stays linear).
         linear_skip_rank: rank of a linear map from the whole filled window to the correction, added to
             the network's (0: none). A linear extrapolation of every joint from every joint's last frames
             beats the tiny transformer at 80 ms; this path gives the model that directly.
         relative_input_gain: also give the network each joint's motion relative to its last visible value,
             times this gain (0: off); normalised poses dwarf a frame's motion, so without it velocities
             reach the network only as small differences of large inputs.
-        anchor_observed: shift the output so that it passes through every visible entry exactly, carrying
-            each joint's shift into its hidden frames as X_fill carries values (held after the joint's last
-            visible frame, interpolated between two). Without it the DCT-domain output misses the observed
-            frames by as much as it misses the first predicted ones, and the forecast starts off the body.
         causal: a token attends only to tokens of its own and earlier frames, and the Temporal-MLP mixes
             only earlier frames into later ones (requires ``use_dct=False``; X_fill still interpolates gaps).
         use_emb_kin: add a learnable embedding per body part (emb_kin) to its tokens.
@@ -102,10 +96,8 @@ class ModelConfig:
     temporal_mlp_depth: int = 4
     temporal_mlp_input: str = "delta"
     temporal_mlp_spatial: str = "none"
-    temporal_mlp_norm: bool = True
     linear_skip_rank: int = 0
     relative_input_gain: float = 0.0
-    anchor_observed: bool = False
     causal: bool = False
     use_emb_kin: bool = True
     window: int = 35
@@ -138,6 +130,33 @@ class ModelConfig:
     def replace(self, **changes: Any) -> ModelConfig:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+
+# Options removed from ModelConfig (issue 21: no shipped recipe or paper ablation used them), each with the
+# value that leaves the model as it is now. A checkpoint that records one at that value loads; another
+# value needs the commit that still had the option, ca88e48, where docs/results.md's experiments with it ran.
+REMOVED_MODEL_OPTIONS = {"anchor_observed": False, "temporal_mlp_norm": True}
+
+
+def model_config_from_dict(raw: dict) -> ModelConfig:
+    """A ModelConfig from a checkpoint's record (a field added since has its default; a removed option at
+    its neutral value is dropped).
+
+    Raises:
+        ValueError: an unknown field, a removed option set to what the code no longer does, a bad value.
+    """
+    known = {f.name for f in dataclasses.fields(ModelConfig)}
+    kept = {}
+    for key, value in raw.items():
+        if key in REMOVED_MODEL_OPTIONS:
+            if value != REMOVED_MODEL_OPTIONS[key]:
+                raise ValueError(f"model option {key} = {value!r} was removed; load this checkpoint with commit "
+                                 "ca88e48 of unimask-m, which still has it")
+        elif key not in known:
+            raise ValueError(f"unknown field(s) {key}; expected ModelConfig fields")
+        else:
+            kept[key] = value
+    return ModelConfig(**kept)
 
 
 PRESETS: dict[str, ModelConfig] = {

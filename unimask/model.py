@@ -10,7 +10,6 @@ L body-part patches, D token width)::
       └─ + linear_skip(X_fill) (optional, a low-rank linear map of the whole window)
       └─ Temporal-MLP (optional) ── + X_ref ── inverse DCT ── de-normalise ──► prediction (B,T,J,C)
          (with ``temporal_mlp_input = "motion"`` the Temporal-MLP refines delta + X_ref instead)
-      └─ anchor_observed (optional): + fill_missing(X_fill − Y) so that Y passes through the observations
 
 The paper's Eq. 1: ``Y = f(X_fill) + X_ref``. Tokens are ordered frame-major: token ``t·L + l`` is patch
 ``l`` of frame (or DCT coefficient) ``t``. A token is visible only if all its joints are visible in that
@@ -67,19 +66,6 @@ class LossResult(NamedTuple):
     pred: torch.Tensor
 
 
-class Gain(nn.Module):
-    """Per-feature affine ``y * weight + bias``: a LayerNorm without the normalisation, which would discard
-    how large a correction must be (a fast motion needs a larger one than a slow one)."""
-
-    def __init__(self, features: int) -> None:
-        super().__init__()
-        self.weight = nn.Parameter(torch.ones(features))
-        self.bias = nn.Parameter(torch.zeros(features))
-
-    def forward(self, y: torch.Tensor) -> torch.Tensor:
-        return y * self.weight + self.bias
-
-
 class PerFrameLinear(nn.Module):
     """A separate linear map over the features for every frame: (B, T, F) → (B, T, F).
 
@@ -109,17 +95,15 @@ class TemporalMLP(nn.Module):
     ``spatial``, ``y ← y + LayerNorm(W_s(W_t y))``: along time, then across features, with one W_s for all
     frames ("shared") or one per frame ("per_frame")).
 
-    The LayerNorm (or, with ``normalise=False``, plain per-feature) gains start at zero, so every block
-    starts as the identity. With ``causal`` the time
+    The LayerNorm gains start at zero, so every block starts as the identity. With ``causal`` the time
     mixing is lower-triangular (frame t reads frames ≤ t).
     """
 
-    def __init__(self, frames: int, features: int, depth: int, causal: bool, spatial: str = "none",
-                 normalise: bool = True) -> None:
+    def __init__(self, frames: int, features: int, depth: int, causal: bool, spatial: str = "none") -> None:
         super().__init__()
         self.mix = nn.ModuleList(nn.Linear(frames, frames) for _ in range(depth))
         self.spatial = nn.ModuleList(_spatial_mixer(spatial, frames, features) for _ in range(depth))
-        self.norm = nn.ModuleList(nn.LayerNorm(features) if normalise else Gain(features) for _ in range(depth))
+        self.norm = nn.ModuleList(nn.LayerNorm(features) for _ in range(depth))
         for norm in self.norm:
             nn.init.zeros_(norm.weight)
         self.register_buffer("time_mask", torch.ones(frames, frames).tril() if causal else None, persistent=False)
@@ -247,7 +231,7 @@ class UniMaskM(nn.Module):
             self.aggregation, self.head = None, None
             self.patch_heads = nn.ModuleList(nn.Linear(D, n * C) for n in self.patch_sizes)
         self.temporal_mlp = (TemporalMLP(T, J * C, config.temporal_mlp_depth, config.causal,
-                                         config.temporal_mlp_spatial, config.temporal_mlp_norm)
+                                         config.temporal_mlp_spatial)
                              if config.use_temporal_mlp else None)
         self.linear_skip = (nn.Sequential(nn.Linear(T * J * C_in, config.linear_skip_rank, bias=False),
                                           nn.Linear(config.linear_skip_rank, T * J * C))
@@ -374,8 +358,6 @@ class UniMaskM(nn.Module):
         if self.linear_skip is not None:
             delta = delta + self.linear_skip(coefficients.flatten(1)).view_as(delta)
         y = self._to_frames(self._refine(delta, self._to_coefficients(x_ref)))
-        if self.config.anchor_observed:
-            y = y + fill_missing(x_fill - y, visible)
         return y * self.data_std + self.data_mean
 
     def forward_loss(

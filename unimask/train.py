@@ -26,7 +26,15 @@ from tqdm import tqdm
 from unimask import __version__
 from unimask.checkpoints import CHECKPOINT_FORMAT, RESUME_KEYS, CheckpointError, read_checkpoint, save_checkpoint
 from unimask.cliutil import check_output_dir
-from unimask.config import PRESETS, ConfigError, ModelConfig, check_range, load_dataclass, load_toml
+from unimask.config import (
+    PRESETS,
+    ConfigError,
+    ModelConfig,
+    check_range,
+    load_dataclass,
+    load_toml,
+    model_config_from_dict,
+)
 from unimask.data import h36m
 from unimask.data.windows import WindowSource, h36m_test_starts
 from unimask.masks import ReadingErrors, TrainingMaskConfig, corrupt_readings, forecast_mask, sample_training_mask
@@ -562,7 +570,7 @@ def _check_same_model(path: Path, state: dict, config: ModelConfig, role: str) -
     """The checkpoint's model config must equal ``config`` (a checkpoint from before an option existed has
     that option's default)."""
     try:
-        same = ModelConfig(**state.get("model_config", {})) == config
+        same = model_config_from_dict(state.get("model_config", {})) == config
     except (TypeError, ValueError):
         same = False
     if not same:
