@@ -278,3 +278,10 @@ def test_the_shipped_lafan1_checkpoint_describes_itself_and_fills_a_transition()
     out = predictor(windows, 30)
     assert out.global_pos.shape == (1, 30, joints, 3) and np.isfinite(out.global_pos).all()
     assert (np.sum(out.global_quat[:, 1:] * out.global_quat[:, :-1], -1) > 0).all()  # no sign flips
+
+
+def test_the_lafan1_checkpoint_on_another_dataset_says_how_to_score_it(capsys):
+    assert main(["eval", "--checkpoint", "lafan1-inbetween"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "skeleton is lafan1-22" in err
+    assert "it is a LaFAN1 inbetweening model: unimask eval --dataset lafan1" in err

@@ -118,9 +118,11 @@ def load_checkpoint(path_or_name: str | Path, *, skeleton: Skeleton | None = Non
         raise CheckpointError(f"{path}: checkpoint lacks 'model' (the weights)")
     ckpt_skeleton = _skeleton_of(path, state)
     if skeleton is not None and (diff := ckpt_skeleton.same_as(skeleton)):
+        hint = ("; it is a LaFAN1 inbetweening model: unimask eval --dataset lafan1 --root DIR --task inbetween"
+                if state.get("task") == "lafan1-inbetween" else "")
         raise CheckpointError(f"{path}: checkpoint skeleton does not match the one in use: this checkpoint's "
                               f"skeleton is {skeleton_label(ckpt_skeleton)}, the data's is "
-                              f"{skeleton_label(skeleton)} ({diff})")
+                              f"{skeleton_label(skeleton)} ({diff}){hint}")
     if frame is not None and state["frame"] != frame:
         raise CheckpointError(f"{path}: checkpoint was trained in the {state['frame']!r} frame, "
                               f"but this use needs the {frame!r} frame")
