@@ -11,14 +11,9 @@ from unimask.config import ConfigError
 from unimask.model import UniMaskM
 from unimask.online import CheckpointError, load_checkpoint
 from unimask.skeleton import cmu_skeleton, h36m_skeleton
-from unimask.train import (
-    TrainingStopped,
-    _load_initial_weights,
-    _read_initial_weights,
-    load_train_config,
-    to_toml,
-    train,
-)
+from unimask.train import TrainingStopped, load_train_config, to_toml, train
+from unimask.training import load_initial_weights as _load_initial_weights
+from unimask.training import read_initial_weights as _read_initial_weights
 
 TINY = Path(__file__).parent / "data" / "tiny_train.toml"
 

@@ -13,7 +13,6 @@ ratio to interpolation.
 
 from __future__ import annotations
 
-import math
 import signal
 import time
 
@@ -39,18 +38,18 @@ from unimask.lafan1_metrics import interpolation, l2p, truth
 from unimask.lafan1_model import CHANNELS, TASK, InbetweenPredictor, features_to_pose, window_features
 from unimask.masks import TASKS, sample_training_mask
 from unimask.model import UniMaskM
-from unimask.train import (
+from unimask.train_config import to_toml
+from unimask.training import (
     TrainingInterrupted,
-    TrainingStopped,
-    _hardware,
-    _load_initial_weights,
-    _lr_factor,
-    _read_initial_weights,
-    _resume,
-    _step_generator,
-    _stop_on_signals,
+    backward_step,
     checkpoint_payload,
-    to_toml,
+    hardware,
+    load_initial_weights,
+    lr_factor,
+    read_initial_weights,
+    resume_state,
+    step_generator,
+    stop_on_signals,
 )
 
 __all__ = ["FK_POSITION_WEIGHT", "SLICE", "WindowSampler", "lafan1_loss", "scored_entries", "train_lafan1"]
@@ -156,7 +155,7 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
     _check_config(cfg)
     out = cfg.out_dir
     # Checkpoints are read before the data, so a bad file fails in a second, not after the loading.
-    init = _read_initial_weights(cfg.init) if cfg.init else None
+    init = read_initial_weights(cfg.init) if cfg.init else None
     resumed = read_checkpoint(out / "last.pt", require=RESUME_KEYS, device=device) if resume else None
     takes, x_mean, x_std, val = _data(cfg)
     sampler = WindowSampler(takes, cfg.data.stride)
@@ -164,7 +163,7 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
     torch.manual_seed(cfg.seed)
     model = UniMaskM(cfg.model, skeleton)
     if init is not None:  # fine-tuning: the same architecture's weights and normalisation
-        _load_initial_weights(model, *init)
+        load_initial_weights(model, *init)
     else:
         stats_x = _batch(sampler.sample(4096, torch.Generator().manual_seed(cfg.seed)), cfg.window).flatten(0, 1)
         model.set_normalisation(stats_x.mean(0), stats_x.std(0).clamp(min=1e-3))
@@ -174,7 +173,7 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
     history: dict[str, list] = {"step": [], "loss": [], "lr": [], "val_step": [], "val_l2p_ratio": []}
     start, best = 0, float("inf")
     if resumed is not None:
-        start, best, history = _resume(model, opt, None, *resumed)
+        start, best, history = resume_state(model, opt, None, *resumed)
     counts = [[t.name, t.num_frames] for t in takes]
     data_desc = {"dataset": "lafan1", "init": cfg.init, "train_subjects": list(TRAIN_SUBJECTS), "train_takes": counts,
                  "train_frames": int(sum(c for _, c in counts)), "licence": LICENSE,
@@ -185,7 +184,7 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
     stop_at = cfg.optim.steps if until is None else min(until, cfg.optim.steps)
     bar = tqdm(range(start, stop_at), initial=start, total=cfg.optim.steps, disable=not progress, unit="step")
     meta = {"task": TASK, "fps": 30.0, "frame": "lafan1-window", "t_obs": N_PAST, "data": data_desc,
-            "train_command": command, "step": start, "hardware": _hardware(device, 1), "history": history}
+            "train_command": command, "step": start, "hardware": hardware(device, 1), "history": history}
     last_saved = time.monotonic()
 
     def save_last(step_done: int) -> None:
@@ -195,7 +194,7 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
         last_saved = time.monotonic()
 
     t_start = time.perf_counter()
-    with _stop_on_signals() as stop:  # from here on a signal stops the run after a step, saved
+    with stop_on_signals() as stop:  # from here on a signal stops the run after a step, saved
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.toml").write_text(to_toml(cfg))
         for step in bar:
@@ -231,20 +230,15 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
 def _optimise(cfg, model: UniMaskM, opt, sampler: WindowSampler, skeleton, std_t: torch.Tensor, step: int,
               device: str) -> tuple[float, float]:
     """One optimiser step on a freshly sampled batch; (loss, learning rate)."""
-    lr = cfg.optim.lr * _lr_factor(step, cfg.optim)
+    lr = cfg.optim.lr * lr_factor(step, cfg.optim)
     for group in opt.param_groups:
         group["lr"] = lr
-    gen = _step_generator(cfg.seed, step, 0)
+    gen = step_generator(cfg.seed, step, 0)
     x = _batch(sampler.sample(cfg.optim.batch_size, gen), cfg.window)
     mask = sample_training_mask(len(x), cfg.window, skeleton.partition(cfg.model.partition), step,
                                 cfg.optim.steps, cfg.masks, generator=gen)
     torch.manual_seed(cfg.seed * 7919 + step * 31)  # dropout, reproducible on resume
     x, visible = x.to(device), mask.visible.to(device)
     loss = lafan1_loss(model, model(x, visible), x, scored_entries(visible, mask.task.to(device)), std_t, cfg.optim)
-    if not math.isfinite(loss.item()):
-        raise TrainingStopped(f"non-finite loss ({loss.item()}) at step {step}; lower optim.lr or check the data")
-    opt.zero_grad(set_to_none=True)
-    loss.backward()
-    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
-    opt.step()
+    backward_step(model, opt, loss, step, cfg.optim.grad_clip)
     return loss.item(), lr

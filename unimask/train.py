@@ -11,9 +11,7 @@ import dataclasses
 import math
 import os
 import signal
-import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -22,13 +20,10 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from unimask import __version__
-from unimask.checkpoints import CHECKPOINT_FORMAT, RESUME_KEYS, CheckpointError, read_checkpoint, save_checkpoint
+from unimask.checkpoints import RESUME_KEYS, read_checkpoint, save_checkpoint
 from unimask.cliutil import check_output_dir
 from unimask.config import (
     ConfigError,
-    ModelConfig,
-    model_config_from_dict,
 )
 from unimask.data import h36m
 from unimask.data.windows import WindowSource, h36m_test_starts
@@ -37,17 +32,23 @@ from unimask.metrics import HORIZONS_MS, horizon_frames, mpjpe_at
 from unimask.model import UniMaskM
 from unimask.skeleton import Skeleton, h36m_skeleton
 from unimask.train_config import DataConfig, OptimConfig, TrainConfig, load_train_config, to_toml
+from unimask.training import (
+    TrainingInterrupted,
+    TrainingStopped,
+    backward_step,
+    check_same_model,
+    checkpoint_payload,
+    hardware,
+    load_initial_weights,
+    lr_factor,
+    read_initial_weights,
+    resume_state,
+    step_generator,
+    stop_on_signals,
+)
 
 __all__ = ["DataConfig", "OptimConfig", "TrainConfig", "TrainingStopped", "TrainingInterrupted",
            "load_train_config", "train", "train_from_cli", "save_checkpoint", "to_toml"]
-
-
-class TrainingStopped(RuntimeError):
-    """Training cannot go on (e.g. a non-finite loss); the message says where and why."""
-
-
-class TrainingInterrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM arrived; the step in progress was finished and saved to last.pt."""
 
 
 # --- data --------------------------------------------------------------------------------------------
@@ -115,21 +116,10 @@ def validation_windows(cfg: TrainConfig, skeleton: Skeleton) -> torch.Tensor:
 # --- engine ------------------------------------------------------------------------------------------
 
 
-def _lr_factor(step: int, cfg: OptimConfig) -> float:
-    if step < cfg.warmup_steps:
-        return (step + 1) / cfg.warmup_steps
-    progress = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
-    return cfg.final_lr_ratio + (1 - cfg.final_lr_ratio) * 0.5 * (1 + math.cos(math.pi * min(progress, 1.0)))
-
-
-def _step_generator(seed: int, step: int, rank: int) -> torch.Generator:
-    return torch.Generator().manual_seed((seed * 1_000_003 + step) * 97 + rank)
-
-
 def sample_batch(cfg: TrainConfig, sources, skeleton: Skeleton, step: int, rank: int, batch: int):
     """One step's windows (B, T, J, 3) and masks (B, T, J), fully determined by (seed, step, rank). The
     windows are clean; :func:`corrupt_readings` makes what the model is shown (``cfg.readings``)."""
-    gen = _step_generator(cfg.seed, step, rank)
+    gen = step_generator(cfg.seed, step, rank)
     dataset, synthetic = sources
     n_synth = batch if dataset is None else round(batch * cfg.data.synthetic_fraction)
     parts = []
@@ -170,33 +160,6 @@ def validate(model: UniMaskM, windows: torch.Tensor, t_obs: int, t_pred: int, fp
     return mpjpe_at(preds[:, future], windows[:, future], frames) * 1000.0
 
 
-def code_version() -> str:
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
-                                cwd=Path(__file__).resolve().parent).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        commit = ""
-    return f"{__version__}+{commit}" if commit else __version__
-
-
-def checkpoint_payload(model: UniMaskM, cfg: TrainConfig, skeleton: Skeleton, meta: dict) -> dict:
-    """Everything a user needs to load and trust a model; plain data, loadable with weights_only=True."""
-    return {
-        "format": CHECKPOINT_FORMAT,
-        "model": model.state_dict(),
-        "model_config": dataclasses.asdict(cfg.model),
-        "train_config_toml": to_toml(cfg),
-        "skeleton": skeleton.to_dict(),
-        "frame": cfg.data.frame,
-        "fps": 25.0,
-        "t_obs": cfg.masks.t_obs,
-        "t_pred": cfg.data.t_pred,
-        "window": cfg.window,
-        "code_version": code_version(),
-        **meta,
-    }
-
-
 def _distributed() -> tuple[int, int]:
     """(rank, world size); initialises the process group under torchrun."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
@@ -228,17 +191,17 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
     skeleton = h36m_skeleton(22)
     out = cfg.out_dir
     # Checkpoints are read before the data, so a bad file fails in a second, not after the loading.
-    init_state = _read_initial_weights(cfg.init) if cfg.init else None
+    init_state = read_initial_weights(cfg.init) if cfg.init else None
     state = read_checkpoint(out / "last.pt", require=RESUME_KEYS, device=device) if resume else None
     for role, checkpoint in (("init", init_state), ("resumed", state)):
         if checkpoint is not None:
-            _check_same_model(*checkpoint, cfg.model, role)
+            check_same_model(*checkpoint, cfg.model, role)
     sources = load_sources(cfg, skeleton)
     val = validation_windows(cfg, skeleton)
     torch.manual_seed(cfg.seed)
     model = UniMaskM(cfg.model, skeleton)
     if init_state is not None:
-        _load_initial_weights(model, *init_state)
+        load_initial_weights(model, *init_state)
     model.set_normalisation(*normalisation_stats(sources, cfg, skeleton))  # of this run's data and frame
     model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
@@ -246,7 +209,7 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
     history: dict[str, list] = {"step": [], "loss_mm": [], "lr": [], "val_step": [], "val_mpjpe_mm": []}
     start, best = 0, float("inf")
     if state is not None:
-        start, best, history = _resume(model, opt, ema, *state)
+        start, best, history = resume_state(model, opt, ema, *state)
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if "cuda" in device else None)
@@ -263,7 +226,7 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
     bar = tqdm(range(start, stop_at), initial=start, total=cfg.optim.steps, disable=not progress or rank,
                dynamic_ncols=True, unit="step")
     t_start, windows_done = time.perf_counter(), 0
-    meta = {"data": data_desc, "train_command": command, "step": start, "hardware": _hardware(device, world),
+    meta = {"data": data_desc, "train_command": command, "step": start, "hardware": hardware(device, world),
             "history": history}
     last_saved = time.monotonic()
 
@@ -277,12 +240,12 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
         last_saved = time.monotonic()
 
     scored = model if ema is None else ema.module  # the weights that are saved
-    with _stop_on_signals() as stop:
+    with stop_on_signals() as stop:
         if rank == 0:  # from here on a signal stops the run after a step, saved
             out.mkdir(parents=True, exist_ok=True)
             (out / "config.toml").write_text(to_toml(cfg))
         for step in bar:
-            lr = cfg.optim.lr * _lr_factor(step, cfg.optim)
+            lr = cfg.optim.lr * lr_factor(step, cfg.optim)
             loss = _optimise(cfg, net, model, opt, ema, sample_batch(cfg, sources, skeleton, step, rank, per_rank),
                              step, rank, lr, device, autocast)
             windows_done += per_rank * world
@@ -323,58 +286,17 @@ def _optimise(cfg: TrainConfig, net, model: UniMaskM, opt, ema, batch, step: int
     x, visible = batch
     for group in opt.param_groups:
         group["lr"] = lr
-    readings = corrupt_readings(x, cfg.readings, _step_generator(cfg.seed + 1, step, rank))
+    readings = corrupt_readings(x, cfg.readings, step_generator(cfg.seed + 1, step, rank))
     torch.manual_seed(cfg.seed * 7919 + step * 31 + rank)  # dropout, reproducible on resume
     x, readings, visible = x.to(device), readings.to(device), visible.to(device)
     with autocast:
         pred = net(readings, visible)  # through the DDP wrapper, so gradients are all-reduced
     loss = UniMaskM.loss(pred.float(), x, visible, cfg.optim.loss_on, cfg.optim.velocity_weight,
                          cfg.optim.horizon_power)
-    if not math.isfinite(loss.item()):
-        raise TrainingStopped(f"non-finite loss ({loss.item()}) at step {step}; lower optim.lr or check the data")
-    opt.zero_grad(set_to_none=True)
-    loss.backward()
-    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
-    opt.step()
+    backward_step(model, opt, loss, step, cfg.optim.grad_clip)
     if ema is not None:
         ema.update_parameters(model)
     return loss.item()
-
-
-@contextlib.contextmanager
-def _stop_on_signals():
-    """While inside: SIGINT and SIGTERM set ``stop["signal"]`` instead of killing the process, so the loop
-    can finish its step, save last.pt and stop (the main thread only; elsewhere signals are left alone)."""
-    stop = {"signal": 0}
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
-    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
-    for sig in previous:
-        signal.signal(sig, lambda signum, frame: stop.update(signal=signum))
-    try:
-        yield stop
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-
-
-def _resume(model: UniMaskM, opt, ema, path: Path, state: dict) -> tuple[int, float, dict]:
-    """Load a last.pt's weights and optimiser state; (steps done, best validation score, history)."""
-    try:
-        model.load_state_dict(state.get("trained", state["model"]))
-        opt.load_state_dict(state["optimizer"])
-        if ema is not None:
-            if "ema" not in state:
-                raise CheckpointError(f"{path}: checkpoint lacks 'ema', which optim.ema_decay > 0 needs")
-            ema.load_state_dict(state["ema"])
-    except (RuntimeError, ValueError, KeyError, TypeError) as err:
-        if isinstance(err, CheckpointError):
-            raise
-        first = str(err).strip().splitlines()[0][:300] if str(err).strip() else type(err).__name__
-        raise CheckpointError(f"{path}: cannot resume this run from it (its model or optimiser differs from the "
-                              f"config's): {first}") from None
-    return int(state["step"]), float(state["best_val"]), state["history"]
 
 
 def _moving_average(model: UniMaskM, decay: float) -> torch.optim.swa_utils.AveragedModel | None:
@@ -384,38 +306,6 @@ def _moving_average(model: UniMaskM, decay: float) -> torch.optim.swa_utils.Aver
         return None
     swa = torch.optim.swa_utils
     return swa.AveragedModel(model, multi_avg_fn=swa.get_ema_multi_avg_fn(decay), use_buffers=True)
-
-
-def _read_initial_weights(init: str) -> tuple[Path, dict]:
-    """The init checkpoint (a file of this project, or an older one with just the weights and config)."""
-    return read_checkpoint(init, require=("model",), unimask_format=False)
-
-
-def _check_same_model(path: Path, state: dict, config: ModelConfig, role: str) -> None:
-    """The checkpoint's model config must equal ``config`` (a checkpoint from before an option existed has
-    that option's default)."""
-    try:
-        same = model_config_from_dict(state.get("model_config", {})) == config
-    except (TypeError, ValueError):
-        same = False
-    if not same:
-        raise CheckpointError(f"{path}: {role} checkpoint's model config differs from this run's [model]")
-
-
-def _load_initial_weights(model: UniMaskM, path: Path, state: dict) -> None:
-    """Start from a checkpoint's weights; its model config must equal this run's."""
-    _check_same_model(path, state, model.config, "init")
-    try:
-        model.load_state_dict(state["model"])
-    except (RuntimeError, TypeError, AttributeError) as err:
-        raise CheckpointError(f"{path}: init weights do not fit the model config: "
-                              f"{str(err).strip().splitlines()[0][:300]}") from None
-
-
-def _hardware(device: str, world: int) -> str:
-    if "cuda" in device:
-        return f"{world}× {torch.cuda.get_device_name(device)}"
-    return f"{world} process(es) × {torch.get_num_threads()} CPU thread(s)"
 
 
 def train_from_cli(args) -> None:
