@@ -25,7 +25,7 @@ from unimask.model import UniMaskM
 from unimask.skeleton import Skeleton
 
 __all__ = ["CHECKPOINT_FORMAT", "CheckpointError", "SHIPPED_DIR", "MODEL_KEYS", "SHARED_KEYS", "resolve_checkpoint",
-           "save_checkpoint", "shipped_checkpoints", "read_checkpoint", "load_checkpoint", "ensemble_payload",
+           "save_checkpoint", "shipped_checkpoints", "read_checkpoint", "load_checkpoint", "model_config_of", "ensemble_payload",
            "build_ensemble"]
 
 SHIPPED_DIR = Path(__file__).resolve().parents[1] / "assets" / "checkpoints"
@@ -126,7 +126,7 @@ def load_checkpoint(path_or_name: str | Path, *, skeleton: Skeleton | None = Non
     if frame is not None and state["frame"] != frame:
         raise CheckpointError(f"{path}: checkpoint was trained in the {state['frame']!r} frame, "
                               f"but this use needs the {frame!r} frame")
-    config = _config_of(path, state)
+    config = model_config_of(path, state)
     weights = state["members"] if "members" in state else [state["model"]]
     members = [UniMaskM(config, ckpt_skeleton) for _ in weights]
     for member, member_weights in zip(members, weights):
@@ -150,7 +150,7 @@ def _skeleton_of(path: Path, state: dict) -> Skeleton:
         raise CheckpointError(f"{path}: field 'skeleton' is malformed ({err}); expected Skeleton.to_dict()") from None
 
 
-def _config_of(path: Path, state: dict) -> ModelConfig:
+def model_config_of(path: Path, state: dict) -> ModelConfig:
     """The recorded model config; a checkpoint from before an option existed has that option's default."""
     raw = state["model_config"]
     if not isinstance(raw, dict):

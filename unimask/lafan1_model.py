@@ -15,8 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from unimask.checkpoints import CHECKPOINT_FORMAT, CheckpointError, resolve_checkpoint
-from unimask.config import model_config_from_dict
+from unimask.checkpoints import CHECKPOINT_FORMAT, CheckpointError, model_config_of, resolve_checkpoint
 from unimask.data.lafan1 import N_PAST, Windows, remove_quat_discontinuities
 from unimask.lafan1_metrics import Transition
 from unimask.masks import inbetween_mask
@@ -102,11 +101,7 @@ def load_inbetween(path_or_name: str | Path) -> InbetweenPredictor:
     if state.get("format") != CHECKPOINT_FORMAT or state.get("task") != TASK:
         raise CheckpointError(f"{path}: not a {TASK} checkpoint (task {state.get('task')!r}); train one with "
                               "unimask train configs/lafan1-inbetween.toml")
-    try:
-        config = model_config_from_dict(state["model_config"])
-    except (TypeError, ValueError) as err:
-        raise CheckpointError(f"{path}: field 'model_config': {err}") from None
-    model = UniMaskM(config, Skeleton.from_dict(state["skeleton"]))
+    model = UniMaskM(model_config_of(path, state), Skeleton.from_dict(state["skeleton"]))
     model.load_state_dict(state["model"])
     meta = {k: v for k, v in state.items() if k not in ("model", "history")}
     return InbetweenPredictor(model, meta | {"checkpoint": str(path)})
