@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from sim.report import GHOST_AHEAD_RGBA, GHOST_NOW_RGBA
+from sim.viewer import HIDDEN_RGBA, scenario_file_of
 
 __all__ = ["record_rerun"]
 
 TRUE_RGBA = (0.75, 0.75, 0.75, 1.0)
-HIDDEN_RGBA = (0.95, 0.15, 0.15, 1.0)
 ROBOT_RGBA = (0.95, 0.6, 0.1, 1.0)
 
 
@@ -47,11 +47,8 @@ def record_rerun(target: str | Path, out: str | Path, seed: int | None = None,
     from sim.scenario import build_task, load_scenario
 
     rr = _rerun()
-    target, out = Path(target), Path(out)
-    scenario_file = target / "scenario.toml" if target.is_dir() else target
-    if target.is_dir() and not scenario_file.is_file():
-        raise FileNotFoundError(f"{target}: not a run folder (no scenario.toml)")
-    scenario, _ = load_scenario(scenario_file)
+    out = Path(out)
+    scenario, _ = load_scenario(scenario_file_of(target))
     seed = scenario.scenario.seed if seed is None else seed
     task = build_task(scenario, seed, data_root)
     bones = _bones(task.skeleton.parents)

@@ -18,7 +18,7 @@ import numpy as np
 
 from sim.report import GHOST_AHEAD_RGBA, GHOST_NOW_RGBA
 
-__all__ = ["display_problem", "ghost_markers", "view"]
+__all__ = ["display_problem", "ghost_markers", "scenario_file_of", "view"]
 
 HIDDEN_RGBA = (0.95, 0.15, 0.15, 0.9)
 
@@ -51,17 +51,24 @@ def _draw(scene, markers) -> None:
         scene.ngeom += 1
 
 
+def scenario_file_of(target: str | Path) -> Path:
+    """The scenario a viewer replays: the file itself, or a run folder's scenario.toml (FileNotFoundError
+    naming the folder when it has none)."""
+    target = Path(target)
+    if not target.is_dir():
+        return target
+    if not (target / "scenario.toml").is_file():
+        raise FileNotFoundError(f"{target}: not a run folder (no scenario.toml; runs write one since this version)")
+    return target / "scenario.toml"
+
+
 def view(target: str | Path, seed: int | None = None, data_root: str | Path | None = None,
          speed: float = 1.0) -> None:
     """Open the viewer on a scenario file or a finished run's folder; ValueError when no window can open."""
     from sim.runner import forecast_shown
     from sim.scenario import build_task, load_scenario
 
-    target = Path(target)
-    scenario_file = target / "scenario.toml" if target.is_dir() else target
-    if target.is_dir() and not scenario_file.is_file():
-        raise FileNotFoundError(f"{target}: not a run folder (no scenario.toml; runs write one since this version)")
-    scenario, _ = load_scenario(scenario_file)
+    scenario, _ = load_scenario(scenario_file_of(target))
     problem = display_problem()
     if problem:
         raise ValueError(f"unimask-sim view needs a window and cannot open one: {problem}; "
