@@ -187,11 +187,8 @@ def run_sweep(data: dict, source: str, out_dir: str | Path, *, workers: int = 1,
 
     scenario, _ = parse_scenario(data, source)
     cells = sweep_cells(scenario)
-    for overrides, _ in cells:
-        parse_scenario(data, source, overrides)  # every grid value checked before anything runs
     out_dir = Path(out_dir)
-    check_resumable(data, source, out_dir)
-    todo = [(o, s) for o, s in cells if read_cell(out_dir / "cells" / cell_name(o, s)) is None]
+    todo = check_resumable(data, source, out_dir)
     root = None if data_root is None else str(data_root)
     jobs = [(data, source, o, s, str(out_dir / "cells" / cell_name(o, s)), root) for o, s in todo]
     bar = tqdm(total=len(cells), initial=len(cells) - len(todo), desc=f"sweep {scenario.name}", unit="cell")
@@ -211,19 +208,27 @@ def run_sweep(data: dict, source: str, out_dir: str | Path, *, workers: int = 1,
     return aggregate_sweep(scenario, out_dir)
 
 
-def check_resumable(data: dict, source: str, out_dir: str | Path) -> None:
-    """Raise ValueError when a finished cell in ``out_dir`` ran another scenario than this sweep's cell of
-    the same name would (``[sweep]`` aside, so adding seeds resumes): skipping it would mix episodes of two
-    scenarios in one table. Cells from before scenario.toml was recorded cannot be checked and are kept."""
+def check_resumable(data: dict, source: str, out_dir: str | Path) -> list[tuple[dict, int]]:
+    """Check a sweep before anything runs and return its cells still to run (grid values, seed).
+
+    Every cell's scenario is parsed (a bad grid value fails here), and a finished cell in ``out_dir`` must
+    have run the scenario this sweep's cell of the same name would (``[sweep]`` aside, so adding seeds
+    resumes): skipping it would mix episodes of two scenarios in one table, so that is a ValueError. Cells
+    from before scenario.toml was recorded cannot be checked and are kept."""
     import tomllib
 
     scenario, _ = parse_scenario(data, source)
+    todo = []
     for overrides, seed in sweep_cells(scenario):
+        cell_scenario, _ = parse_scenario(data, source, overrides)
         cell = Path(out_dir) / "cells" / cell_name(overrides, seed)
-        recorded = cell / "scenario.toml"
-        if not recorded.is_file() or read_cell(cell) is None:
+        if read_cell(cell) is None:
+            todo.append((overrides, seed))
             continue
-        expected = tomllib.loads(scenario_toml(parse_scenario(data, source, overrides)[0], seed))
+        recorded = cell / "scenario.toml"
+        if not recorded.is_file():
+            continue
+        expected = tomllib.loads(scenario_toml(cell_scenario, seed))
         try:
             found = tomllib.loads(recorded.read_text())
         except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as err:
@@ -234,6 +239,7 @@ def check_resumable(data: dict, source: str, out_dir: str | Path) -> None:
         if difference:
             raise ValueError(f"{cell}: finished with another scenario ({difference}); sweep into a new --out, "
                              f"or delete {out_dir} to run it again")
+    return todo
 
 
 def _first_difference(expected: dict, found: dict, prefix: str = "") -> str:
