@@ -33,8 +33,8 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from sim.tasks.common import PerceptionConfig
 from sim.tasks.handover import HandoverConfig, HandoverTask
+from sim.tasks.perception import PerceptionConfig
 from sim.tasks.teleop import TeleopConfig, TeleopTask
 from unimask.data.synthetic import make_clip, reach_handover
 

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from sim.tasks.common import check_ranges
+
 __all__ = ["SsmParameters", "SafetyMonitor", "subtree_geoms"]
 
 
@@ -50,8 +52,6 @@ class SsmParameters:
     near_m: float = 0.5
 
     def __post_init__(self) -> None:
-        from sim.tasks.common import check_ranges
-
         check_ranges(self, {key: (0.0, 10.0, "[m, s or m/s]") for key in vars(self)})
 
     def protective_distance(self, robot_speed_mps: float) -> float:

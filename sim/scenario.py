@@ -8,7 +8,7 @@ keys, types, defaults and ranges is ``docs/scenarios.md``):
   arguments), ``randomize`` (reach_handover: seeded onset, speed and target), ``file`` (a Human3.6M or
   CMU-Mocap exp-map file relative to ``--data-root``), ``start_s``, ``duration_s``, ``smooth_hz`` (low-pass cut-off of a recorded clip, 0 = off),
   ``position`` (x, y) [m].
-- ``[perception]``: :class:`sim.tasks.common.PerceptionConfig`.
+- ``[perception]``: :class:`sim.tasks.perception.PerceptionConfig`.
 - ``[predictor]``: ``name`` (a baseline, a shipped checkpoint or a checkpoint file).
 - ``[handover]``: :class:`sim.tasks.handover.HandoverConfig`; ``[teleop]``: :class:`sim.tasks.teleop.TeleopConfig`.
 - ``[robot]``: the handover's manipulator: ``name`` ("panda", the default, or "arm7"), or ``mjcf`` (a file)
@@ -33,8 +33,9 @@ import numpy as np
 
 from sim.assets import DEFAULT_ROBOT, ROBOT_ADAPTERS, RobotAdapter, mjcf_robot
 from sim.predictors import check_plugin_params, is_plugin
-from sim.tasks.common import BASELINES, PREDICTOR_NAMES, PerceptionConfig
-from sim.tasks.handover import HandoverConfig
+from sim.tasks.common import BASELINES, PREDICTOR_NAMES
+from sim.tasks.handover_config import HandoverConfig
+from sim.tasks.perception import PerceptionConfig
 from sim.tasks.teleop import TeleopConfig
 from unimask.baselines import make_baseline
 from unimask.checkpoints import MODEL_KEYS, read_checkpoint, shipped_checkpoints

@@ -18,7 +18,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space, concatenate, create_empty_array
 
 from sim.envs import HandoverEnv, TeleopEnv
-from sim.tasks.common import perceive_together
+from sim.tasks.perceiver import perceive_together
 
 __all__ = ["BatchedVectorEnv", "HandoverVectorEnv", "TeleopVectorEnv"]
 

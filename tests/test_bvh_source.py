@@ -9,7 +9,7 @@ import pytest
 
 from sim.clips import bvh_clip
 from sim.scenario import make_motion, parse_scenario
-from sim.tasks.common import PerceptionConfig
+from sim.tasks.perception import PerceptionConfig
 from sim.tasks.teleop import TeleopConfig, TeleopTask
 from unimask.config import ConfigError
 from unimask.data.bvh import read_bvh

@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.tasks.common import PerceptionConfig
 from sim.tasks.handover import HandoverConfig, HandoverTask
+from sim.tasks.perception import PerceptionConfig
 from unimask.data.synthetic import reach_handover
 
 CLEAN = PerceptionConfig(line_of_sight=False)
@@ -31,7 +31,7 @@ def test_clean_handover_succeeds_after_release_hold_and_carry_to_the_goal():
     assert m["release_time_s"] < m["time_to_handover_s"] <= m["release_time_s"] + 0.1 + 0.04 + 1e-9
     assert m["time_to_goal_s"] >= m["time_to_handover_s"] + task.config.goal_hold_s
     assert records[-1].fingers_on_object == 2 and not records[-1].human_holds
-    assert np.linalg.norm(task.data.xpos[task._object_body] - task.goal_point) <= task.config.goal_tolerance_m
+    assert np.linalg.norm(task.data.body("handover_object").xpos - task.goal_point) <= task.config.goal_tolerance_m
     phases = [r.phase for r in records]
     assert phases[0] == "wait" and "approach" in phases and "close" in phases and phases[-1] == "carry"
     # The object stayed with the hand until the release: its true position tracked the hand end.
@@ -72,7 +72,7 @@ def test_without_carry_the_handover_itself_is_the_success():
 def test_every_object_shape_and_mass_is_carried(shape, mass):
     task = _task(HandoverConfig(object_shape=shape, object_mass_kg=(mass, mass)), seed=1)
     _run(task)
-    body = task._object_body
+    body = task.model.body("handover_object").id
     assert task.outcome == "success" and task.object_shape == shape
     assert abs(task.model.body_mass[body] - mass) < 1e-9
 
@@ -105,7 +105,7 @@ def test_an_object_striking_the_waiting_arm_is_reported():
     task = _task()
     task.perceive()
     # Move the held object onto the waiting gripper: the robot has not started its approach.
-    task.data.mocap_pos[task._holder] = task.data.geom("hand_c").xpos
+    task.data.mocap_pos[task.model.body("handover_holder").mocapid[0]] = task.data.geom("hand_c").xpos
     for _ in range(5):
         task.act(task.data.ctrl.copy())
     m = task.metrics()
@@ -153,11 +153,11 @@ def test_same_seed_same_episode_and_bad_config_errors():
 
 def test_weld_follows_the_holder_mocap():
     task = _task()
-    task.data.mocap_pos[task._holder] += [0.05, 0.0, 0.0]
-    target = task.data.mocap_pos[task._holder].copy()
+    task.data.mocap_pos[task.model.body("handover_holder").mocapid[0]] += [0.05, 0.0, 0.0]
+    target = task.data.mocap_pos[task.model.body("handover_holder").mocapid[0]].copy()
     for _ in range(50):
         mujoco.mj_step(task.model, task.data)
-    assert np.linalg.norm(task.data.xpos[task._object_body] - target) < 0.005
+    assert np.linalg.norm(task.data.body("handover_object").xpos - target) < 0.005
 
 
 def test_gripper_setpoint_respects_the_speed_limit():
@@ -175,7 +175,7 @@ def _percept_with_future(task, hand_shifts):
     """A percept of the clip's first pose whose forecast moves the hand (wrist and end) by ``hand_shifts`` (H, 3)."""
     percept = task.perceive()
     future = np.repeat(percept.now[None], len(hand_shifts), axis=0)
-    hand = list(task._predicted_joints.values())
+    hand = list(task.predicted_hand.values())
     future[:, hand] += np.asarray(hand_shifts)[:, None, :]
     return percept._replace(future=future)
 
@@ -188,7 +188,7 @@ def test_meeting_point_is_where_the_forecast_hand_comes_to_rest():
     percept = _percept_with_future(task, shifts)
     assert not task.offered(percept.now)
     meeting = task.meeting_point(percept)
-    rest = task.object_point(percept.future[9], task._predicted_joints)
+    rest = task.object_point(percept.future[9], task.predicted_hand)
     assert meeting is not None and np.allclose(meeting, rest)
     # Reactive (no anticipation): nothing is offered yet, so no meeting point.
     reactive = _task(HandoverConfig(anticipation=False), predictor="oracle")
@@ -200,7 +200,7 @@ def test_meeting_point_is_where_the_forecast_hand_comes_to_rest():
     # Offered now and still moving at the horizon: meet the object where it is now (the reactive choice).
     offered_now = percept._replace(now=percept.future[12], future=percept.future[13:] + 0.0)
     assert task.offered(offered_now.now)
-    now_point = task.object_point(offered_now.now, task._predicted_joints)
+    now_point = task.object_point(offered_now.now, task.predicted_hand)
     assert np.allclose(task.meeting_point(offered_now), now_point)
 
 
@@ -223,14 +223,14 @@ def test_the_task_names_robot_parts_only_through_the_adapter():
     with pytest.raises(ValueError, match="robot 'arm7': ee_site 'tool0' is not in the model; sites: .*ee"):  # the adapter's name is the one used
         HandoverTask(clip, clip.skeleton, CLEAN, "zero-velocity", robot=dataclasses.replace(ARM7, ee_site="tool0"))
     task = HandoverTask(clip, clip.skeleton, CLEAN, "zero-velocity", robot=ARM7)
-    assert task.robot is ARM7 and len(task._robot_geoms) > 5
+    assert task.robot is ARM7 and len(task.robot_geoms) > 5
     _run(task)
     m = task.metrics()  # arm7 declares no joint velocity limits: the peak speed alone
     assert m["peak_joint_speed_rad_s"] > 0 and m["peak_joint_speed_fraction"] is None
 
 
 def _arm_human_distance(task) -> float:
-    arm, human, _ = task._avoided_pairs()[0]
+    arm, human, _ = task.avoided_pairs()[0]
     fromto = np.zeros(6)
     return min(mujoco.mj_geomDistance(task.model, task.data, int(a), int(h), 1.0, fromto) for a in arm for h in human)
 

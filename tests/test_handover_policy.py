@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from sim.scenario import parse_scenario
-from sim.tasks.common import PerceptionConfig
 from sim.tasks.handover import HandoverConfig, HandoverTask
 from sim.tasks.handover_policy import HandoverPolicy, load_policy
+from sim.tasks.perception import PerceptionConfig
 from unimask.config import ConfigError
 from unimask.data.synthetic import reach_handover
 

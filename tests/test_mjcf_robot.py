@@ -58,8 +58,8 @@ def test_a_robot_by_path_is_normalised_and_prefixed(menagerie_like):
 
 
 def test_a_robot_by_path_hands_over_with_its_gripper_actuator(menagerie_like):
-    from sim.tasks.common import PerceptionConfig
     from sim.tasks.handover import HandoverConfig, HandoverTask
+    from sim.tasks.perception import PerceptionConfig
     from unimask.data.synthetic import reach_handover
 
     adapter = mjcf_robot(menagerie_like, ee_body="hand", ee_offset_m=(0, 0, 0.0884), mount_pos=(1.1, 0.0, 0.75),
@@ -155,8 +155,8 @@ def test_a_hinge_linkage_gripper_names_its_fingers(hinge_fingered):
 def test_the_gripper_opening_is_the_gap_between_the_fingers(menagerie_like, hinge_fingered, fingers):
     """The opening is read off the finger geometry, so a slide gripper and a hinge linkage report alike:
     the built-in Panda's pads are 8 mm apart when closed and each slide adds its travel."""
-    from sim.tasks.common import PerceptionConfig
     from sim.tasks.handover import HandoverConfig, HandoverTask
+    from sim.tasks.perception import PerceptionConfig
     from unimask.data.synthetic import reach_handover
 
     path = menagerie_like if fingers == "slides" else hinge_fingered

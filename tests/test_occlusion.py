@@ -136,7 +136,7 @@ def test_network_jitter_loses_frames_later_than_the_buffer() -> None:
 
 
 def test_jitter_buffer_adds_to_the_delay() -> None:
-    from sim.tasks.common import PerceptionConfig
+    from sim.tasks.perception import PerceptionConfig
 
     assert PerceptionConfig(delay_s=0.1, jitter_s=0.02, jitter_buffer_s=0.04).total_delay_s == pytest.approx(0.14)
     assert PerceptionConfig(delay_s=0.1, jitter_buffer_s=0.04).total_delay_s == pytest.approx(0.1)  # no jitter

@@ -77,8 +77,8 @@ def test_robot_export_writes_loadable_mjcf(tmp_path):
 
 def test_the_panda_runs_the_handover_through_its_adapter():
     from sim.assets import PANDA
-    from sim.tasks.common import PerceptionConfig
     from sim.tasks.handover import HandoverConfig, HandoverTask
+    from sim.tasks.perception import PerceptionConfig
     from unimask.data.synthetic import reach_handover
 
     clip = reach_handover(duration=13.5, seed=0)
@@ -89,6 +89,6 @@ def test_the_panda_runs_the_handover_through_its_adapter():
     metrics = task.metrics()
     assert metrics["robot"] == "panda" and metrics["outcome"] == "success"
     assert task.arm.gripper_joints == ("finger_joint1", "finger_joint2")  # one actuator drives both
-    speed, limits = task._peak_joint_speed, np.array(PANDA.velocity_limits)
+    speed, limits = task.peak_joint_speed, np.array(PANDA.velocity_limits)
     assert metrics["peak_joint_speed_fraction"] == pytest.approx((speed / limits).max(), abs=1e-6)
     assert 0 < metrics["peak_joint_speed_fraction"] < 1.0  # velocity-limited IK keeps every joint within its limit

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.tasks.common import PerceptionConfig
+from sim.tasks.perception import PerceptionConfig
 from sim.tasks.teleop import TeleopConfig, TeleopTask, TrunkCompletion
 from unimask.data.synthetic import walk
 

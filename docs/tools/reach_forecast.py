@@ -13,7 +13,7 @@ import sys
 import numpy as np
 
 from sim.scenario import load_scenario, make_motion
-from sim.tasks.common import make_predictor
+from sim.tasks.perceiver import make_predictor
 from unimask.skeleton import fk
 
 AHEAD_FRAMES = 20  # 0.8 s at 25 Hz

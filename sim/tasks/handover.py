@@ -25,31 +25,13 @@ Where the object is: upright, its centre ``object_offset_m`` beyond the hand's e
 (wrist → hand end), so the human holds it at its near side and the robot grasps its far side. The robot
 computes the same point from the predicted wrist and hand end.
 
-The built-in policy (:class:`sim.tasks.handover_policy.HandoverPolicy`; ``[handover] policy`` plugs in
-another, see that module) has five phases, the gripper approaching horizontally
-from the robot's side with its fingers closing sideways:
-
-- "wait": hold the ready pose (``ready_m``: close to the robot's base, out of the human's reach path) until
-  the hand is offered (its end ``offer_distance_m`` in front of the chest,
-  towards the robot) now or, anticipating, in any forecast frame up to ``lookahead_s`` ahead;
-- "reach": go to the pre-grasp point ``pregrasp_m`` in front of the object at the *meeting point*, where
-  the offered hand comes to rest. Without anticipation that is where the object is now; with it, the
-  first forecast frame up to ``lookahead_s`` at which the object is slower than ``rest_speed_mps`` (when
-  none is, where the object is now: the forecast does not say where the hand will stop);
-- "approach": once at the pre-grasp point of the object's current estimate, move in onto it;
-- "close": within ``grasp_distance_m``, close the gripper and hold still; a miss (fingers shut on nothing)
-  opens the gripper and goes back to "reach";
-- "carry": once the human has let go, take the object to the goal and hold it there.
-
-The gripper's setpoint moves at most ``max_speed_mps`` (a collaborative robot's speed limit near people):
-that is what makes a head start, from knowing early where the hand will stop, worth something.
+The built-in policy and the protocol of your own: :mod:`sim.tasks.handover_policy`.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -57,17 +39,14 @@ import numpy as np
 from sim.assets import PANDA, RobotAdapter
 from sim.human_replay import human_contacts
 from sim.retarget import ArmRetargeter
-from sim.safety import SafetyMonitor, SsmParameters, subtree_geoms
-from sim.tasks.common import (
-    ForecastLog,
-    Percept,
-    PerceptionConfig,
-    Sensed,
-    build_perception,
-    check_ranges,
-    make_perceiver,
-)
+from sim.safety import SafetyMonitor, subtree_geoms
+from sim.tasks.forecast_log import ForecastLog
+from sim.tasks.handover_config import OBJECT_SHAPES, HandoverConfig
+from sim.tasks.handover_metrics import episode_metrics
+from sim.tasks.handover_object import Fingers, add_handover_object, object_touches
 from sim.tasks.handover_policy import check_command, load_policy
+from sim.tasks.perceiver import Percept, Sensed, make_perceiver
+from sim.tasks.perception import PerceptionConfig, build_perception
 from sim.tasks.protocol import xyz_columns
 from sim.tasks.scene import build_scene
 from unimask.data.synthetic import Clip
@@ -76,98 +55,7 @@ from unimask.skeleton import Skeleton
 __all__ = ["OUTCOMES", "HandoverConfig", "HandoverStep", "HandoverTask"]
 
 OUTCOMES = ("success", "contact", "drop", "timeout")
-OBJECT_SHAPES = ("cylinder", "box", "capsule")
 _UP = np.array([0.0, 0.0, 1.0])
-FINGER_GAP_LIMIT_M = 0.2  # farther finger gaps read as this (mj_geomDistance stops searching there)
-
-
-@dataclass(frozen=True)
-class HandoverConfig:
-    """The handover's rules, object and built-in policy.
-
-    Attributes:
-        hand: the human's hand holding the object ("right" or "left").
-        anticipation: act on the forecast (where the hand will be) rather than the reconstruction only.
-        lookahead_s: how far ahead the forecast is searched for the offer and the meeting point [s].
-        max_speed_mps: speed limit of the gripper's setpoint [m/s].
-        rest_speed_mps: the hand counts as at rest (the meeting point) below this speed [m/s].
-        timeout_s: failure when no success by then [s].
-        hold_s: how long the robot must hold the object after the human let go (handed over) [s].
-        carry: success needs the object carried to the goal and held there.
-        goal_m: the goal of the object's centre from the robot's base: (towards the human, to the robot's
-            left, up) [m].
-        goal_tolerance_m: the object counts as at the goal within this distance [m].
-        goal_hold_s: how long it must stay there, held [s].
-        ready_m: the ready pose of the gripper from the robot's base: (towards the human, up) [m].
-        release_after_s: the human lets go once both fingers have touched the object this long [s].
-        drop_after_s: after the release, fingers off the object this long is a drop [s].
-        drop_height_m: the object below this height is a drop [m].
-        offer_distance_m: the hand counts as offered when its end is this far in front of the chest [m].
-        pregrasp_m: stand-off of the pre-grasp point in front of the object [m].
-        approach_tolerance_m: distance to the pre-grasp point at which the approach starts [m].
-        grasp_distance_m: distance to the object's estimate at which the gripper closes [m].
-        object_offset_m: object centre beyond the hand's end joint, along the hand [m].
-        object_shape: "cylinder", "box", "capsule" or "random" (drawn from the seed).
-        object_radius_m: cylinder and capsule radius, half the box's width [m].
-        object_height_m: cylinder and box height [m].
-        object_mass_kg: (lo, hi): the mass is drawn uniformly in this range from the seed [kg].
-        ssm: the separation-monitoring parameters of the safety metrics.
-        ik_human_clearance_m: the IK keeps the arm's links (not the gripper, which must meet the hand) at least
-            this far from the human's body (mink ``CollisionAvoidanceLimit``); 0 switches it off [m].
-        ik_table_clearance_m: the same between every moving robot geom and the table; 0 switches it off [m].
-        policy: the robot's policy: "" for the built-in, or "package.module:Class" for your own (the protocol:
-            :mod:`sim.tasks.handover_policy`).
-    """
-
-    hand: Literal["right", "left"] = "right"
-    anticipation: bool = True
-    lookahead_s: float = 1.0
-    max_speed_mps: float = 0.5
-    rest_speed_mps: float = 0.1
-    timeout_s: float = 13.0
-    hold_s: float = 0.1
-    carry: bool = True
-    goal_m: tuple[float, float, float] = (0.25, 0.40, 0.45)
-    goal_tolerance_m: float = 0.05
-    goal_hold_s: float = 0.5
-    ready_m: tuple[float, float] = (0.30, 0.45)
-    release_after_s: float = 0.2
-    drop_after_s: float = 0.08
-    drop_height_m: float = 0.3
-    offer_distance_m: float = 0.25
-    pregrasp_m: float = 0.08
-    approach_tolerance_m: float = 0.03
-    grasp_distance_m: float = 0.025
-    object_offset_m: float = 0.10
-    object_shape: str = "random"
-    object_radius_m: float = 0.025
-    object_height_m: float = 0.16
-    object_mass_kg: tuple[float, float] = (0.2, 1.5)
-    ssm: SsmParameters = SsmParameters()
-    ik_human_clearance_m: float = 0.05
-    ik_table_clearance_m: float = 0.01
-    policy: str = ""
-
-    def __post_init__(self) -> None:
-        if self.hand not in ("right", "left"):
-            raise ValueError(f"hand must be 'right' or 'left', got {self.hand!r}")
-        load_policy(self.policy)  # a bad "module:Class" fails when the scenario loads, not mid-sweep
-        if self.object_shape not in (*OBJECT_SHAPES, "random"):
-            raise ValueError(f"object_shape must be one of {', '.join(OBJECT_SHAPES)}, random; got {self.object_shape!r}")
-        if self.object_mass_kg[0] > self.object_mass_kg[1]:
-            raise ValueError(f"object_mass_kg must be (lo, hi) with lo <= hi, got {self.object_mass_kg}")
-        check_ranges(self, {"lookahead_s": (0.0, 1.0, "[s]"), "max_speed_mps": (0.01, 10.0, "[m/s]"),
-                            "rest_speed_mps": (0.0, 5.0, "[m/s]"),
-                            "timeout_s": (0.1, 120.0, "[s]"),
-                            "hold_s": (0.0, 5.0, "[s]"), "release_after_s": (0.0, 5.0, "[s]"),
-                            "drop_after_s": (0.0, 5.0, "[s]"), "drop_height_m": (0.0, 2.0, "[m]"),
-                            "offer_distance_m": (0.0, 1.0, "[m]"), "pregrasp_m": (0.0, 0.5, "[m]"),
-                            "approach_tolerance_m": (1e-3, 0.5, "[m]"), "grasp_distance_m": (1e-3, 0.2, "[m]"),
-                            "object_offset_m": (0.0, 0.5, "[m]"), "object_radius_m": (0.005, 0.04, "[m]"),
-                            "object_height_m": (0.02, 0.5, "[m]"), "object_mass_kg": (0.001, 5.0, "[kg]"),
-                            "goal_m": (-1.0, 1.0, "[m]"), "goal_tolerance_m": (0.005, 0.5, "[m]"),
-                            "goal_hold_s": (0.0, 5.0, "[s]"), "ready_m": (0.0, 1.0, "[m]"),
-                            "ik_human_clearance_m": (0.0, 0.5, "[m]"), "ik_table_clearance_m": (0.0, 0.5, "[m]")})
 
 
 class HandoverStep(NamedTuple):
@@ -235,23 +123,18 @@ class HandoverTask:
                                  control_dt=self.dt,
                                  gripper_actuator=(robot.gripper_actuator, *robot.gripper_ctrl)
                                  if robot.gripper_actuator else None,
-                                 avoid=[pair for pair in self._avoided_pairs() if pair[2] > 0.0])
+                                 avoid=[pair for pair in self.avoided_pairs() if pair[2] > 0.0])
         self._object_body = self.model.body("handover_object").id
         self._object_geom = self.model.geom("handover_object").id
-        # finger geom → its finger (body): a finger may have several collision geoms (Menagerie's pads)
-        self._finger_of_geom = {self.model.geom(name).id: int(self.model.geom(name).bodyid[0])
-                                for name in robot.finger_geoms}
-        # the geom pairs between different fingers: their nearest distance is the gripper's opening
-        self._finger_pairs = [(a, b) for a in self._finger_of_geom for b in self._finger_of_geom
-                              if self._finger_of_geom[a] < self._finger_of_geom[b]]
+        self.fingers = Fingers(self.model, robot.finger_geoms, self._object_geom)
         self._weld = self.model.equality("handover_grip").id
         self._holder = self.model.body_mocapid[self.model.body("handover_holder").id]
         self._object_qadr = self.model.jnt_qposadr[self.model.body_jntadr[self._object_body]]
         self._robot_base_xy = self.model.body(robot.base_body).pos[:2].copy()
-        self._robot_geoms = subtree_geoms(self.model, robot.base_body)
-        self._robot_geom_set = set(self._robot_geoms.tolist())
+        self.robot_geoms = subtree_geoms(self.model, robot.base_body)
+        self._robot_geom_set = set(self.robot_geoms.tolist())
         human_geoms = [g for g in range(self.model.ngeom) if self.model.geom(g).name.startswith("human/")]
-        self.safety = SafetyMonitor(self.model, self.data, self._robot_geoms, human_geoms, self.dt, config.ssm)
+        self.safety = SafetyMonitor(self.model, self.data, self.robot_geoms, human_geoms, self.dt, config.ssm)
         self._chest = predicted.index(skeleton.index("Spine1"))
         base = self.model.body(robot.base_body).pos
         self._human_xy = np.asarray(human_position, float)
@@ -273,23 +156,9 @@ class HandoverTask:
 
     def _add_object(self, spec: mujoco.MjSpec) -> None:
         cfg = self.config
-        holder = spec.worldbody.add_body(name="handover_holder", mocap=True, pos=[0.0, 0.0, 1.0])
-        holder.add_site(name="handover_holder", size=[0.005, 0, 0], group=3)
-        body = spec.worldbody.add_body(name="handover_object", pos=[0.0, 0.0, 1.0])
-        body.add_freejoint(name="handover_object")
-        r, half = cfg.object_radius_m, cfg.object_height_m / 2.0
-        shape, size = {"cylinder": (mujoco.mjtGeom.mjGEOM_CYLINDER, [r, half, 0.0]),
-                       "box": (mujoco.mjtGeom.mjGEOM_BOX, [r, r, half]),
-                       "capsule": (mujoco.mjtGeom.mjGEOM_CAPSULE, [r, half - r, 0.0])}[self.object_shape]
-        body.add_geom(name="handover_object", type=shape, size=size, mass=self.object_mass_kg,
-                      contype=1, conaffinity=1, group=0, condim=4, friction=[1.5, 0.01, 0.001],
-                      rgba=[0.95, 0.75, 0.15, 1.0])
-        # Weld the object's frame onto the holder's (no offset): the human's grip, switched off on release.
-        spec.add_equality(name="handover_grip", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                          name1="handover_object", name2="handover_holder",
-                          data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0], solref=[0.01, 1.0])
+        add_handover_object(spec, self.object_shape, cfg.object_radius_m, cfg.object_height_m, self.object_mass_kg)
 
-    def _avoided_pairs(self) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    def avoided_pairs(self) -> list[tuple[np.ndarray, np.ndarray, float]]:
         """What the IK keeps apart, and how far: arm links (not the gripper) and the human; robot and table."""
         model, cfg = self.model, self.config
         robot = subtree_geoms(model, self.robot.base_body)
@@ -337,7 +206,7 @@ class HandoverTask:
         self._goal_s = 0.0
         self._carry_offset = np.zeros(3)
         self.pre_approach_contact_steps, self.first_pre_approach_contact = 0, None
-        self._peak_joint_speed = np.zeros(len(self.arm.arm_dofs))
+        self.peak_joint_speed = np.zeros(len(self.arm.arm_dofs))
         self.ik_collision_steps = 0
         self.perceiver.reset(self.seed)
         self.log = ForecastLog(self.skeleton.predicted, self.control_hz, self.perceiver.fps)
@@ -469,7 +338,7 @@ class HandoverTask:
         return self.accept(self.perceiver.resolve(self.sense()))
 
     def sense(self) -> Sensed:
-        """Perception's first half (:func:`sim.tasks.common.perceive_together` batches the second): pose the
+        """Perception's first half (:func:`sim.tasks.perceiver.perceive_together` batches the second): pose the
         human, move the held object with it, run the sensor."""
         t = self.step_index * self.dt
         self.replay.set_time(t)
@@ -514,33 +383,22 @@ class HandoverTask:
 
     def fingers_on_object(self) -> int:
         """How many fingers (bodies, not geoms) touch the object."""
-        touching = set()
-        for contact in self.data.contact[: self.data.ncon]:
-            for geom, other in ((contact.geom1, contact.geom2), (contact.geom2, contact.geom1)):
-                if other == self._object_geom and int(geom) in self._finger_of_geom:
-                    touching.add(self._finger_of_geom[int(geom)])
-        return len(touching)
+        return self.fingers.on_object(self.data)
 
     def finger_gap(self) -> float:
-        """The gripper's opening: the nearest distance between two fingers' geoms [m] (negative when they
-        press into each other), measured on the geometry so slides and hinge linkages read alike."""
-        limit = FINGER_GAP_LIMIT_M
-        return min(mujoco.mj_geomDistance(self.model, self.data, a, b, limit, None) for a, b in self._finger_pairs)
+        """The gripper's opening [m] (:meth:`Fingers.gap`)."""
+        return self.fingers.gap(self.data)
 
     def fingers_shut(self) -> bool:
         """Closed on nothing: the fingers nearer each other than half the object's width, which a held
         object would not let them come."""
         return self.finger_gap() < self.config.object_radius_m
 
-    def _object_touches_robot(self) -> bool:
-        return any({int(c.geom1), int(c.geom2)} & self._robot_geom_set and self._object_geom in (c.geom1, c.geom2)
-                   for c in self.data.contact[: self.data.ncon])
-
     def _apply_rules(self, t: float) -> None:
         cfg = self.config
         self.safety.update()
-        self._peak_joint_speed = np.maximum(self._peak_joint_speed, np.abs(self.data.qvel[self.arm.arm_dofs]))
-        if self.phase in ("wait", "reach") and self._object_touches_robot():
+        self.peak_joint_speed = np.maximum(self.peak_joint_speed, np.abs(self.data.qvel[self.arm.arm_dofs]))
+        if self.phase in ("wait", "reach") and object_touches(self.data, self._object_geom, self._robot_geom_set):
             self.pre_approach_contact_steps += 1
             self.first_pre_approach_contact = self.first_pre_approach_contact or round(t, 6)
         contacts = _robot_human_contacts(self.model, self.data)
@@ -584,66 +442,11 @@ class HandoverTask:
 
     # -- results --
 
-    def _joint_speed_summary(self) -> dict:
-        """Peak arm joint speed [rad/s] (at the control steps) and, where the robot declares limits, the
-        largest peak as a fraction of its joint's limit."""
-        limits = np.asarray(self.robot.velocity_limits, dtype=float)
-        fraction = float((self._peak_joint_speed / limits).max()) if len(limits) == len(self.arm.arm_dofs) else None
-        return {"peak_joint_speed_rad_s": _round(float(self._peak_joint_speed.max())),
-                "peak_joint_speed_fraction": _round(fraction)}
-
     def metrics(self) -> dict:
         """The episode's metrics (deterministic for a seed: no wall-clock times here)."""
-        events = getattr(self.clip, "events", {}) or {}
-        hold_start = events.get("hold_start")
-        timeout = self.config.timeout_s
-        return {
-            "robot": self.robot.robot,
-            "policy": self.config.policy or "built-in",
-            "outcome": self.outcome or "running",
-            "success": self.outcome == "success",
-            "object_shape": self.object_shape,
-            **_reach_description(self.clip),
-            "object_mass_kg": _round(self.object_mass_kg),
-            "time_to_handover_s": _round(self.success_time),
-            # Failures count as the timeout, so that every episode has a value: the restricted time.
-            "time_to_handover_restricted_s": _round(timeout if self.success_time is None else self.success_time),
-            "time_to_goal_s": _round(self.goal_time if self.outcome == "success" else None),
-            "time_to_success_restricted_s": _round(self.goal_time if self.outcome == "success" else timeout),
-            "pre_approach_object_contact_steps": self.pre_approach_contact_steps,
-            "first_pre_approach_contact_s": self.first_pre_approach_contact,
-            **self.safety.summary(),
-            **self._joint_speed_summary(),
-            # control steps at which an IK collision pair (arm-human, robot-table) was within detection range
-            "ik_collision_engaged_steps": self.ik_collision_steps,
-            "handover_after_hand_arrived_s": _round(None if self.success_time is None or hold_start is None
-                                                    else self.success_time - hold_start),
-            "release_time_s": _round(self.release_time),
-            "min_gripper_hand_distance_m": _round(self.min_hand_distance if np.isfinite(self.min_hand_distance)
-                                                  else None),
-            "robot_human_contact_steps": self.contact_steps,
-            "first_contact": list(self.first_contact) if self.first_contact else None,
-            "steps": self.step_index,
-            "episode_s": _round(self.step_index * self.dt),
-            **self.log.summary(),
-        }
+        return episode_metrics(self)
 
 
 def _robot_human_contacts(model: mujoco.MjModel, data: mujoco.MjData) -> list[tuple[str, str]]:
     """(human geom, robot geom) pairs in contact; the object and the scene do not count."""
     return [(h, o) for h, o in human_contacts(model, data) if o != "handover_object"]
-
-
-def _round(value: float | None, digits: int = 6) -> float | None:
-    return None if value is None else round(float(value), digits)
-
-
-def _reach_description(clip) -> dict:
-    """How the human's reach was drawn (``reach_kind``: direct, hesitant, withdrawn; ``reach_speed``), for
-    breaking results down by motion; empty for a recorded clip."""
-    meta = getattr(clip, "meta", None) or {}
-    if "speed" not in meta:
-        return {}
-    kind = "withdrawn" if meta.get("withdraw") and meta.get("hesitation") else \
-        "hesitant" if meta.get("hesitation") else "direct"
-    return {"reach_kind": kind, "reach_speed": _round(meta["speed"])}

@@ -22,7 +22,7 @@ import importlib
 
 import numpy as np
 
-from sim.tasks.common import Percept
+from sim.tasks.perceiver import Percept
 
 __all__ = ["HandoverPolicy", "load_policy", "check_command"]
 
@@ -30,9 +30,25 @@ GRIPPER_COMMANDS = ("open", "closed")
 
 
 class HandoverPolicy:
-    """The built-in policy: five phases (wait, reach, approach, close, carry), the gripper approaching
-    horizontally from the robot's side; :mod:`sim.tasks.handover` describes each. It owns its phase and its
-    grasp target; the task owns the rules (when the human lets go, contacts, drops, the goal)."""
+    """The built-in policy: five phases, the gripper approaching horizontally from the robot's side with its
+    fingers closing sideways. It owns its phase and its grasp target; the task owns the rules (when the
+    human lets go, contacts, drops, the goal: :mod:`sim.tasks.handover`).
+
+    - "wait": hold the ready pose (``ready_m``: close to the robot's base, out of the human's reach path) until
+      the hand is offered (its end ``offer_distance_m`` in front of the chest,
+      towards the robot) now or, anticipating, in any forecast frame up to ``lookahead_s`` ahead;
+    - "reach": go to the pre-grasp point ``pregrasp_m`` in front of the object at the *meeting point*, where
+      the offered hand comes to rest. Without anticipation that is where the object is now; with it, the
+      first forecast frame up to ``lookahead_s`` at which the object is slower than ``rest_speed_mps`` (when
+      none is, where the object is now: the forecast does not say where the hand will stop);
+    - "approach": once at the pre-grasp point of the object's current estimate, move in onto it;
+    - "close": within ``grasp_distance_m``, close the gripper and hold still; a miss (fingers shut on nothing)
+      opens the gripper and goes back to "reach";
+    - "carry": once the human has let go, take the object to the goal and hold it there.
+
+    The gripper's setpoint moves at most ``max_speed_mps`` (a collaborative robot's speed limit near people):
+    that is what makes a head start, from knowing early where the hand will stop, worth something.
+    """
 
     def __init__(self, task) -> None:
         self.task = task

@@ -10,7 +10,7 @@ from typing import Any, Protocol, runtime_checkable
 import mujoco
 import numpy as np
 
-from sim.tasks.common import Percept
+from sim.tasks.perceiver import Percept
 from unimask.skeleton import Skeleton
 
 __all__ = ["Task", "StepRecord"]

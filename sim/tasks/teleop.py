@@ -39,15 +39,10 @@ import numpy as np
 from sim.human import R_WORLD_FROM_SKEL
 from sim.humanoid import humanoid_file, humanoid_scene_spec
 from sim.retarget import AvatarRetargeter
-from sim.tasks.common import (
-    ForecastLog,
-    Percept,
-    PerceptionConfig,
-    Sensed,
-    build_perception,
-    check_ranges,
-    make_perceiver,
-)
+from sim.tasks.common import check_ranges
+from sim.tasks.forecast_log import ForecastLog
+from sim.tasks.perceiver import Percept, Sensed, make_perceiver
+from sim.tasks.perception import PerceptionConfig, build_perception
 from sim.tasks.protocol import xyz_columns
 from sim.tasks.scene import build_scene
 from unimask.data.synthetic import Clip
@@ -252,7 +247,7 @@ class TeleopTask:
         return self.accept(self.perceiver.resolve(self.sense()))
 
     def sense(self) -> Sensed:
-        """Perception's first half (:func:`sim.tasks.common.perceive_together` batches the second)."""
+        """Perception's first half (:func:`sim.tasks.perceiver.perceive_together` batches the second)."""
         t = self.step_index * self.dt
         self.replay.set_time(t)
         return self.perceiver.sense(t, self.replay.joint_positions_world())

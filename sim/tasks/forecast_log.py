@@ -1,0 +1,81 @@
+"""The open-loop forecast error of an episode, scored against the simulation's ground truth."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim.tasks.common import HORIZONS_MS
+from sim.tasks.perceiver import Percept
+
+__all__ = ["ForecastLog"]
+
+
+class ForecastLog:
+    """Open-loop prediction error against the simulation's ground truth, gathered step by step.
+
+    Each step stores the truth of the predicted joints and the percept; :meth:`summary` scores, after the
+    episode, the reconstruction against the truth at ``obs_time`` and each forecast frame against the
+    truth at ``obs_time + k / fps`` (the nearest control step; frames past the episode's end are skipped).
+    """
+
+    def __init__(self, predicted: np.ndarray, control_hz: float, fps: float) -> None:
+        self.predicted, self.control_hz, self.fps = np.asarray(predicted), control_hz, fps
+        self._truth: list[np.ndarray] = []
+        self._entries: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def add(self, percept: Percept) -> None:
+        self._truth.append(percept.truth[self.predicted])
+        self._entries.append((percept.obs_time, percept.visible[self.predicted], percept.now, percept.future))
+
+    def _step_of(self, time_s: float) -> int:
+        return int(round(time_s * self.control_hz))
+
+    def per_step_reconstruction_mm(self) -> list[float]:
+        """Reconstruction error of each step [mm] (NaN while the delay's first frames are empty)."""
+        out = []
+        for obs_time, _, now, _ in self._entries:
+            i = self._step_of(obs_time)
+            out.append(float("nan") if i < 0 else 1e3 * float(np.linalg.norm(now - self._truth[i], axis=-1).mean()))
+        return out
+
+    def per_step_forecast_mm(self, horizon_ms: int) -> list[float]:
+        """Forecast error of each step at one horizon [mm] (NaN where the truth is not known)."""
+        k = int(round(horizon_ms * self.fps / 1000.0))
+        out = []
+        for obs_time, _, _, future in self._entries:
+            j = self._step_of(obs_time + k / self.fps)
+            ok = obs_time >= 0 and 1 <= k <= len(future) and j < len(self._truth)
+            out.append(1e3 * float(np.linalg.norm(future[k - 1] - self._truth[j], axis=-1).mean()) if ok else float("nan"))
+        return out
+
+    def summary(self, horizons_ms: tuple[int, ...] = HORIZONS_MS) -> dict:
+        """{"reconstruction_mm", "reconstruction_hidden_mm", "forecast_mm": {horizon: MPJPE}, "forecast_held_mm":
+        the same for the reconstruction of now held (what no forecast would have scored)} (means)."""
+        steps = len(self._truth)
+        all_err, hidden_err = [], []
+        forecast: dict[int, list[float]] = {h: [] for h in horizons_ms}
+        held: dict[int, list[float]] = {h: [] for h in horizons_ms}  # the same reconstruction, not forecast
+        for obs_time, visible, now, future in self._entries:
+            i = self._step_of(obs_time)
+            if i < 0:
+                continue
+            err = np.linalg.norm(now - self._truth[i], axis=-1)
+            all_err.append(err.mean())
+            if (~visible).any():
+                hidden_err.extend(err[~visible])
+            for h in horizons_ms:
+                k = int(round(h * self.fps / 1000.0))
+                j = self._step_of(obs_time + k / self.fps)
+                if 1 <= k <= len(future) and j < steps:
+                    forecast[h].append(np.linalg.norm(future[k - 1] - self._truth[j], axis=-1).mean())
+                    held[h].append(np.linalg.norm(now - self._truth[j], axis=-1).mean())
+        return {
+            "reconstruction_mm": _mean_mm(all_err),
+            "reconstruction_hidden_mm": _mean_mm(hidden_err),
+            "forecast_mm": {str(h): _mean_mm(v) for h, v in forecast.items()},
+            "forecast_held_mm": {str(h): _mean_mm(v) for h, v in held.items()},
+        }
+
+
+def _mean_mm(values: list[float]) -> float | None:
+    return round(1e3 * float(np.mean(values)), 3) if len(values) else None

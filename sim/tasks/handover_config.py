@@ -1,0 +1,104 @@
+"""The handover's configuration (``[handover]``): its rules, the handed object and the built-in policy's
+parameters; :mod:`sim.tasks.handover` says what each rule means."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from sim.safety import SsmParameters
+from sim.tasks.common import check_ranges
+from sim.tasks.handover_policy import load_policy
+
+__all__ = ["HandoverConfig", "OBJECT_SHAPES"]
+
+OBJECT_SHAPES = ("cylinder", "box", "capsule")
+
+
+@dataclass(frozen=True)
+class HandoverConfig:
+    """The handover's rules, object and built-in policy.
+
+    Attributes:
+        hand: the human's hand holding the object ("right" or "left").
+        anticipation: act on the forecast (where the hand will be) rather than the reconstruction only.
+        lookahead_s: how far ahead the forecast is searched for the offer and the meeting point [s].
+        max_speed_mps: speed limit of the gripper's setpoint [m/s].
+        rest_speed_mps: the hand counts as at rest (the meeting point) below this speed [m/s].
+        timeout_s: failure when no success by then [s].
+        hold_s: how long the robot must hold the object after the human let go (handed over) [s].
+        carry: success needs the object carried to the goal and held there.
+        goal_m: the goal of the object's centre from the robot's base: (towards the human, to the robot's
+            left, up) [m].
+        goal_tolerance_m: the object counts as at the goal within this distance [m].
+        goal_hold_s: how long it must stay there, held [s].
+        ready_m: the ready pose of the gripper from the robot's base: (towards the human, up) [m].
+        release_after_s: the human lets go once both fingers have touched the object this long [s].
+        drop_after_s: after the release, fingers off the object this long is a drop [s].
+        drop_height_m: the object below this height is a drop [m].
+        offer_distance_m: the hand counts as offered when its end is this far in front of the chest [m].
+        pregrasp_m: stand-off of the pre-grasp point in front of the object [m].
+        approach_tolerance_m: distance to the pre-grasp point at which the approach starts [m].
+        grasp_distance_m: distance to the object's estimate at which the gripper closes [m].
+        object_offset_m: object centre beyond the hand's end joint, along the hand [m].
+        object_shape: "cylinder", "box", "capsule" or "random" (drawn from the seed).
+        object_radius_m: cylinder and capsule radius, half the box's width [m].
+        object_height_m: cylinder and box height [m].
+        object_mass_kg: (lo, hi): the mass is drawn uniformly in this range from the seed [kg].
+        ssm: the separation-monitoring parameters of the safety metrics.
+        ik_human_clearance_m: the IK keeps the arm's links (not the gripper, which must meet the hand) at least
+            this far from the human's body (mink ``CollisionAvoidanceLimit``); 0 switches it off [m].
+        ik_table_clearance_m: the same between every moving robot geom and the table; 0 switches it off [m].
+        policy: the robot's policy: "" for the built-in, or "package.module:Class" for your own (the protocol:
+            :mod:`sim.tasks.handover_policy`).
+    """
+
+    hand: Literal["right", "left"] = "right"
+    anticipation: bool = True
+    lookahead_s: float = 1.0
+    max_speed_mps: float = 0.5
+    rest_speed_mps: float = 0.1
+    timeout_s: float = 13.0
+    hold_s: float = 0.1
+    carry: bool = True
+    goal_m: tuple[float, float, float] = (0.25, 0.40, 0.45)
+    goal_tolerance_m: float = 0.05
+    goal_hold_s: float = 0.5
+    ready_m: tuple[float, float] = (0.30, 0.45)
+    release_after_s: float = 0.2
+    drop_after_s: float = 0.08
+    drop_height_m: float = 0.3
+    offer_distance_m: float = 0.25
+    pregrasp_m: float = 0.08
+    approach_tolerance_m: float = 0.03
+    grasp_distance_m: float = 0.025
+    object_offset_m: float = 0.10
+    object_shape: str = "random"
+    object_radius_m: float = 0.025
+    object_height_m: float = 0.16
+    object_mass_kg: tuple[float, float] = (0.2, 1.5)
+    ssm: SsmParameters = SsmParameters()
+    ik_human_clearance_m: float = 0.05
+    ik_table_clearance_m: float = 0.01
+    policy: str = ""
+
+    def __post_init__(self) -> None:
+        if self.hand not in ("right", "left"):
+            raise ValueError(f"hand must be 'right' or 'left', got {self.hand!r}")
+        load_policy(self.policy)  # a bad "module:Class" fails when the scenario loads, not mid-sweep
+        if self.object_shape not in (*OBJECT_SHAPES, "random"):
+            raise ValueError(f"object_shape must be one of {', '.join(OBJECT_SHAPES)}, random; got {self.object_shape!r}")
+        if self.object_mass_kg[0] > self.object_mass_kg[1]:
+            raise ValueError(f"object_mass_kg must be (lo, hi) with lo <= hi, got {self.object_mass_kg}")
+        check_ranges(self, {"lookahead_s": (0.0, 1.0, "[s]"), "max_speed_mps": (0.01, 10.0, "[m/s]"),
+                            "rest_speed_mps": (0.0, 5.0, "[m/s]"),
+                            "timeout_s": (0.1, 120.0, "[s]"),
+                            "hold_s": (0.0, 5.0, "[s]"), "release_after_s": (0.0, 5.0, "[s]"),
+                            "drop_after_s": (0.0, 5.0, "[s]"), "drop_height_m": (0.0, 2.0, "[m]"),
+                            "offer_distance_m": (0.0, 1.0, "[m]"), "pregrasp_m": (0.0, 0.5, "[m]"),
+                            "approach_tolerance_m": (1e-3, 0.5, "[m]"), "grasp_distance_m": (1e-3, 0.2, "[m]"),
+                            "object_offset_m": (0.0, 0.5, "[m]"), "object_radius_m": (0.005, 0.04, "[m]"),
+                            "object_height_m": (0.02, 0.5, "[m]"), "object_mass_kg": (0.001, 5.0, "[kg]"),
+                            "goal_m": (-1.0, 1.0, "[m]"), "goal_tolerance_m": (0.005, 0.5, "[m]"),
+                            "goal_hold_s": (0.0, 5.0, "[s]"), "ready_m": (0.0, 1.0, "[m]"),
+                            "ik_human_clearance_m": (0.0, 0.5, "[m]"), "ik_table_clearance_m": (0.0, 0.5, "[m]")})
