@@ -103,8 +103,9 @@ def parse_sets(items: list[str]) -> dict:
 
 def _cmd_run(args) -> None:
     from sim.report import write_text
-    from sim.runner import cell_name, run_scenario, summary_table
+    from sim.runner import run_scenario, summary_table
     from sim.scenario import load_scenario
+    from sim.sweep_report import cell_name
 
     sets = parse_sets(args.set)
     scenario, _ = load_scenario(args.scenario, sets)
@@ -121,8 +122,9 @@ def _cmd_run(args) -> None:
 
 def _cmd_sweep(args) -> None:
     from sim.report import write_text
-    from sim.runner import check_resumable, run_sweep, summary_markdown
     from sim.scenario import load_scenario, scenario_toml
+    from sim.sweep import check_resumable, run_sweep
+    from sim.sweep_report import summary_markdown
 
     sets = parse_sets(args.set)
     if args.seeds is not None:
@@ -155,7 +157,7 @@ _COMPARE_DEFAULT = ("success", "time_to_handover_restricted_s", "min_robot_human
 
 
 def _cmd_compare(args) -> None:
-    from sim.runner import compare_sweep
+    from sim.sweep_report import compare_sweep
 
     check_output_file(args.json, "--json")
     result = compare_sweep(args.sweep_dir, args.baseline, against=args.against, seeds=args.seeds)

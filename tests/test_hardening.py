@@ -351,7 +351,8 @@ def test_a_run_writes_its_completion_marker_last(tmp_path, monkeypatch):
 
 
 def test_a_corrupt_cell_is_reported_by_path_and_run_again(tmp_path):
-    from sim.runner import cell_name, run_sweep
+    from sim.sweep import run_sweep
+    from sim.sweep_report import cell_name
 
     data = {"scenario": {"name": "c", "task": "teleop"}, "perception": {"line_of_sight": False},
             "predictor": {"name": "zero-velocity"}, "teleop": {"duration_s": 0.4},
@@ -369,8 +370,8 @@ def test_a_corrupt_cell_is_reported_by_path_and_run_again(tmp_path):
 
 def test_aggregation_tolerates_cells_with_different_metric_keys(tmp_path):
     from sim.report import write_json
-    from sim.runner import aggregate_sweep, cell_name, summary_markdown
     from sim.scenario import parse_scenario
+    from sim.sweep_report import aggregate_sweep, cell_name, summary_markdown
 
     data = {"scenario": {"name": "m", "task": "handover"},
             "sweep": {"seeds": 2, "grid": {"scenario.task": ["handover", "teleop"]}}}

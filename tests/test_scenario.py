@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from sim.cli import main
-from sim.runner import cell_name, run_sweep
 from sim.scenario import load_scenario, parse_scenario
+from sim.sweep import run_sweep
+from sim.sweep_report import cell_name
 from unimask.config import ConfigError
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -136,7 +137,7 @@ def test_sweep_runs_cells_resumes_and_aggregates(tmp_path):
                 "sweep": {"seeds": 2, "grid": {"perception.burst_p": [0.0, 0.3]}}}
     ran = []
     summary = run_sweep(scenario, "s.toml", tmp_path, workers=1, on_cell=ran.append)
-    from sim.runner import compare_sweep
+    from sim.sweep_report import compare_sweep
 
     paired = compare_sweep(tmp_path, "zero-velocity")["metrics"]  # a teleop sweep: no success column
     assert "success" not in paired and paired["tracking_error_mean_m"] == {}  # one predictor: nothing to pair
@@ -188,7 +189,7 @@ def test_handover_sweep_summary_has_wilson_intervals_and_censored_times(tmp_path
 
 def test_compare_pairs_by_seed_and_the_cli_writes_json(tmp_path, capsys):
     from sim.cli import main as sim_main
-    from sim.runner import compare_sweep
+    from sim.sweep_report import compare_sweep
 
     _handover_sweep(tmp_path, ["zero-velocity", "oracle", "oracle-now"], seeds=3)
     result = compare_sweep(tmp_path, "zero-velocity")

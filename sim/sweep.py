@@ -1,0 +1,136 @@
+"""Sweeps of a scenario: ``unimask-sim sweep``.
+
+A sweep runs each (grid point, seed) cell as an independent run (:func:`sim.runner.run_scenario`) in
+``DIR/cells/<cell>/``, in parallel processes (or on Ray), skips cells whose ``metrics.json`` exists and
+reads back as a JSON table (so a killed sweep resumes; a corrupt one is reported by path and run again), then
+aggregates ``DIR/episodes.csv``, ``DIR/summary.csv`` and ``DIR/sweep.png`` (:mod:`sim.sweep_report`).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+
+from sim.runner import run_scenario
+from sim.scenario import parse_scenario, scenario_toml, sweep_cells
+from sim.sweep_report import aggregate_sweep, cell_name, read_cell
+
+__all__ = ["run_sweep", "check_resumable"]
+
+
+def _run_cell(data: dict, source: str, overrides: dict, seed: int, out_dir: str, data_root: str | None) -> dict:
+    import torch
+
+    torch.set_num_threads(1)  # one process per core
+    scenario, _ = parse_scenario(data, source, overrides)
+    return run_scenario(scenario, seed, out_dir, data_root=data_root, progress=False)
+
+
+def run_sweep(data: dict, source: str, out_dir: str | Path, *, workers: int = 1, backend: str = "process",
+              data_root: str | Path | None = None, on_cell: Callable[[str], None] | None = None) -> list[dict]:
+    """Run every cell not yet finished, then aggregate; returns the summary rows."""
+    from tqdm import tqdm
+
+    scenario, _ = parse_scenario(data, source)
+    cells = sweep_cells(scenario)
+    out_dir = Path(out_dir)
+    todo = check_resumable(data, source, out_dir)
+    root = None if data_root is None else str(data_root)
+    jobs = [(data, source, o, s, str(out_dir / "cells" / cell_name(o, s)), root) for o, s in todo]
+    bar = tqdm(total=len(cells), initial=len(cells) - len(todo), desc=f"sweep {scenario.name}", unit="cell")
+    if backend == "ray":
+        _run_ray(jobs, workers, bar, on_cell)
+    elif workers <= 1:
+        for job in jobs:
+            _run_cell(*job)
+            _done(bar, on_cell, job)
+    else:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(_run_cell, *job): job for job in jobs}
+            for future in as_completed(futures):
+                future.result()
+                _done(bar, on_cell, futures[future])
+    bar.close()
+    return aggregate_sweep(scenario, out_dir)
+
+
+def check_resumable(data: dict, source: str, out_dir: str | Path) -> list[tuple[dict, int]]:
+    """Check a sweep before anything runs and return its cells still to run (grid values, seed).
+
+    Every cell's scenario is parsed (a bad grid value fails here), and a finished cell in ``out_dir`` must
+    have run the scenario this sweep's cell of the same name would (``[sweep]`` aside, so adding seeds
+    resumes): skipping it would mix episodes of two scenarios in one table, so that is a ValueError. Cells
+    from before scenario.toml was recorded cannot be checked and are kept."""
+    import tomllib
+
+    scenario, _ = parse_scenario(data, source)
+    todo = []
+    for overrides, seed in sweep_cells(scenario):
+        cell_scenario, _ = parse_scenario(data, source, overrides)
+        cell = Path(out_dir) / "cells" / cell_name(overrides, seed)
+        if read_cell(cell) is None:
+            todo.append((overrides, seed))
+            continue
+        recorded = cell / "scenario.toml"
+        if not recorded.is_file():
+            continue
+        expected = tomllib.loads(scenario_toml(cell_scenario, seed))
+        try:
+            found = tomllib.loads(recorded.read_text())
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as err:
+            raise ValueError(f"{recorded}: unreadable ({str(err).splitlines()[0]}); delete the cell to run it "
+                             "again") from None
+        difference = _first_difference({k: v for k, v in expected.items() if k != "sweep"},
+                                        {k: v for k, v in found.items() if k != "sweep"})
+        if difference:
+            raise ValueError(f"{cell}: finished with another scenario ({difference}); sweep into a new --out, "
+                             f"or delete {out_dir} to run it again")
+    return todo
+
+
+def _first_difference(expected: dict, found: dict, prefix: str = "") -> str:
+    """The first key whose value differs between two TOML tables, described; "" when they are equal. A key
+    the recorded table lacks is one added to the code since (its run had that key's default) and is skipped."""
+    for key in sorted(set(expected) | set(found)):
+        name = f"{prefix}{key}"
+        if key not in found:
+            continue
+        a, b = expected.get(key), found.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            inner = _first_difference(a, b, f"{name}.")
+            if inner:
+                return inner
+        elif a != b:
+            return f"{name} is {b!r} there, {a!r} here"
+    return ""
+
+
+def _done(bar, on_cell, job) -> None:
+    bar.update(1)
+    if on_cell is not None:
+        on_cell(job[4])
+
+
+def _run_ray(jobs: list[tuple], workers: int, bar, on_cell) -> None:
+    try:
+        import ray
+    except ImportError as err:
+        raise ValueError("--backend ray needs Ray: pip install 'unimask-sim[ray]'") from err
+    started = not ray.is_initialized()
+    if started and os.environ.get("RAY_ADDRESS"):  # an existing cluster: its own CPUs, not --workers
+        ray.init(address=os.environ["RAY_ADDRESS"], log_to_driver=False)
+    elif started:  # a local Ray instance with --workers CPUs
+        ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1)(_run_cell)
+        pending = {remote.remote(*job): job for job in jobs}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            ray.get(ready[0])
+            _done(bar, on_cell, pending.pop(ready[0]))
+    finally:
+        if started:
+            ray.shutdown()
