@@ -152,3 +152,35 @@ def test_an_installed_entry_point_names_a_predictor(plugins, tmp_path):
     (dist / "entry_points.txt").write_text("[unimask_sim.predictors]\nmy-zero = my_plugins:ZeroVelocity\n")
     assert is_plugin("my-zero")
     assert _episode(tmp_path, "my-zero") == _episode(tmp_path, "zero-velocity")
+
+
+def test_checkpoint_streams_share_one_model_per_process_and_keep_their_own_state(tmp_path):
+    """Two episodes on the same checkpoint read it once; each has its own stream, and a rewritten file is
+    read again (its weights are what the next episode uses)."""
+    import shutil
+
+    import torch
+
+    from sim.tasks.perceiver import make_predictor
+    from unimask.online import SHIPPED_DIR
+
+    skeleton = h36m_skeleton()
+    path = tmp_path / "copy.pt"
+    shutil.copy(SHIPPED_DIR / "h36m-world.pt", path)
+    first, second = make_predictor(str(path), skeleton), make_predictor(str(path), skeleton)
+    assert first.predictor.model is second.predictor.model and first is not second
+    fresh = StreamingPredictor.from_checkpoint(path, skeleton=skeleton)
+    rng = np.random.default_rng(0)
+    poses = rng.normal(0.0, 0.3, (3, skeleton.num_predicted, 3))
+    visible = np.ones(skeleton.num_predicted, bool)
+    for stream in (first, fresh):
+        stream.reset(skeleton, 25.0, 25)
+    for k, pose in enumerate(poses):
+        shared_now, shared_future = first.step(pose, visible, k / 25.0)
+        fresh_now, fresh_future = fresh.step(pose, visible, k / 25.0)
+        np.testing.assert_array_equal(shared_future, fresh_future)
+    assert not second.latencies_ms  # the other stream saw none of it
+    state = torch.load(path, weights_only=True)
+    state["model"] = {k: v + 0.01 if v.is_floating_point() else v for k, v in state["model"].items()}
+    torch.save(state, path)
+    assert make_predictor(str(path), skeleton).predictor.model is not first.predictor.model

@@ -115,7 +115,12 @@ class StreamingPredictor:
 
     @classmethod
     def from_checkpoint(cls, path_or_name: str | Path, skeleton: Skeleton | None = None) -> StreamingPredictor:
-        model, meta = load_checkpoint(path_or_name, skeleton=skeleton, frame="world")
+        return cls.from_loaded(*load_checkpoint(path_or_name, skeleton=skeleton, frame="world"))
+
+    @classmethod
+    def from_loaded(cls, model: UniMaskM, meta: dict) -> StreamingPredictor:
+        """A stream of its own around an already loaded checkpoint (``load_checkpoint``'s model and meta),
+        which several streams may share: the model is only read."""
         return cls(ModelPredictor(model, meta), model.skeleton.num_predicted, int(meta["t_obs"]),
                    int(meta["t_pred"]), meta["skeleton"].reference_position(), float(meta["fps"]))
 

@@ -21,7 +21,7 @@ from sim.human import R_WORLD_FROM_SKEL
 from sim.occlusion import Cameras, Observation, OcclusionPipeline
 from sim.predictors import OnlinePredictor, is_plugin, make_plugin
 from sim.tasks.common import BASELINES, ORACLE_NOW, ORACLES
-from unimask.online import StreamingPredictor, shipped_checkpoints
+from unimask.online import StreamingPredictor, load_checkpoint, resolve_checkpoint, shipped_checkpoints
 from unimask.skeleton import Skeleton, joint_map
 
 __all__ = ["OracleTrack", "Percept", "Perceiver", "Sensed", "make_perceiver", "make_predictor", "perceive_together"]
@@ -41,10 +41,28 @@ def make_predictor(name: str, skeleton: Skeleton, t_obs: int = 10, t_pred: int =
     if params:
         raise ValueError(f"predictor {name!r} takes no parameters; got {', '.join(params)}")
     try:
-        return StreamingPredictor.from_checkpoint(name, skeleton=skeleton)
+        return _streaming_checkpoint(name, skeleton)
     except FileNotFoundError:
         raise FileNotFoundError(f"unknown predictor {name!r}; expected one of {', '.join(BASELINES)}, a shipped "
                                 f"checkpoint ({', '.join(shipped_checkpoints()) or 'none yet'}) or a file") from None
+
+
+def _streaming_checkpoint(name: str, skeleton: Skeleton) -> StreamingPredictor:
+    """A streaming predictor on a checkpoint, its model read once per process: every episode (a Gymnasium
+    env's reset, a vector env's copies) builds its own stream around the same read-only model in eval mode,
+    instead of reading and building it again (80 ms of the 300 ms a handover task took to build)."""
+    path = resolve_checkpoint(name).resolve()
+    stat = path.stat()  # a rewritten file has another mtime or size, and is read again
+    key = (str(path), stat.st_mtime_ns, stat.st_size, skeleton.name, skeleton.joint_names, tuple(skeleton.parents),
+           skeleton.offsets.tobytes(), tuple(skeleton.predicted))
+    if key not in _MODELS:
+        if len(_MODELS) >= 8:
+            _MODELS.pop(next(iter(_MODELS)))
+        _MODELS[key] = load_checkpoint(path, skeleton=skeleton, frame="world")
+    return StreamingPredictor.from_loaded(*_MODELS[key])
+
+
+_MODELS: dict[tuple, tuple] = {}  # checkpoint models read in this process (at most 8, oldest dropped)
 
 
 def make_perceiver(name: str, pipeline: OcclusionPipeline, skeleton: Skeleton, delay_s: float, replay,
