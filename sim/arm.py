@@ -208,6 +208,17 @@ class ArmRetargeter:
 
     # -- structure --
 
+    @property
+    def tasks(self) -> list[mink.Task]:
+        """The IK's tasks: the end-effector frame task (its target set by :meth:`solve`) and the posture."""
+        return [self._ee_task, self._posture]
+
+    @property
+    def limits(self) -> list[mink.Limit]:
+        """The IK's limits: joint ranges, the velocity limits if given, the collision avoidance pairs."""
+        return list(self._limits)
+
+
     def _gripper_joint_ids(self) -> list[int]:
         """Slide joints in the subtree of the end effector's body."""
         ik = self.ik_model
@@ -286,7 +297,7 @@ class ArmRetargeter:
             self._ee_task.set_orientation_cost(self.orientation_cost)
         self._ee_task.set_target(mink.SE3.from_rotation_and_translation(rotation, target))
         self._orientation_active = target_quat_world is not None
-        steps = iterate(self.configuration, [self._ee_task, self._posture], self._limits,
+        steps = iterate(self.configuration, self.tasks, self._limits,
                          self.iterations if iterations is None else iterations, self.damping, self._converged, 1e-7,
                          self.arm_dofs)
         joint_targets = self.configuration.q[self._arm_qadr]

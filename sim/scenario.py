@@ -46,7 +46,8 @@ from unimask.skeleton import fk, h36m_skeleton, joint_map
 # The predictors see Human3.6M's joints (the shipped checkpoints' tree); a clip on another tree is mapped onto it.
 PREDICTOR_SKELETON = h36m_skeleton(22)
 
-__all__ = ["SECTIONS", "Scenario", "load_scenario", "parse_scenario", "make_motion", "build_task", "sweep_cells"]
+__all__ = ["SECTIONS", "Scenario", "load_scenario", "parse_scenario", "make_motion", "build_task", "sweep_cells",
+           "facing_forward"]
 
 
 @dataclass(frozen=True)
@@ -330,7 +331,7 @@ def _recorded_motion(motion: MotionConfig, data_root: str | Path | None) -> Clip
     root = clip.root_pos[first:last].copy()
     root[:, [0, 2]] -= root[0, [0, 2]]  # start on the scenario's position, keep the height
     clip = dataclasses.replace(clip, local_rot=clip.local_rot[first:last].copy(), root_pos=root)
-    return _facing_forward(clip, motion.joint_map) if motion.face_robot else clip
+    return facing_forward(clip, motion.joint_map) if motion.face_robot else clip
 
 
 def _recorded_path(motion: MotionConfig, data_root: str | Path | None) -> Path:
@@ -367,7 +368,7 @@ def _bvh_motion(motion: MotionConfig, path: Path) -> Clip:
     return dataclasses.replace(clip, meta={**clip.meta, "source": str(path), "joint_map": dict(motion.joint_map)})
 
 
-def _facing_forward(clip: Clip, aliases: dict[str, str] | None = None) -> Clip:
+def facing_forward(clip: Clip, aliases: dict[str, str] | None = None) -> Clip:
     """The clip turned about the vertical so that its first frame faces the skeleton's +z, which the scene
     places towards the robot (the built-in motions start that way). Facing: the horizontal normal of the
     line between the hips (on another tree, the joints that stand for Human3.6M's hips)."""

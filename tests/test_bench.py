@@ -50,15 +50,15 @@ def test_the_control_loop_runs_torch_on_one_thread_unless_told(monkeypatch):
                 monkeypatch.delenv(scene.TORCH_THREADS_ENV, raising=False)
             else:
                 monkeypatch.setenv(scene.TORCH_THREADS_ENV, env)
-            scene._one_thread_per_process.cache_clear()
-            scene._one_thread_per_process()
+            scene.limit_threads.cache_clear()
+            scene.limit_threads()
             assert torch.get_num_threads() == expected
         monkeypatch.setenv(scene.TORCH_THREADS_ENV, "many")
-        scene._one_thread_per_process.cache_clear()
+        scene.limit_threads.cache_clear()
         with pytest.raises(ValueError, match="UNIMASK_SIM_TORCH_THREADS must be a positive integer"):
-            scene._one_thread_per_process()
+            scene.limit_threads()
     finally:
-        scene._one_thread_per_process.cache_clear()
+        scene.limit_threads.cache_clear()
         torch.set_num_threads(before)
 
 

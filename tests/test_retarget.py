@@ -303,7 +303,8 @@ def test_arm_ik_runs_on_the_simulated_model_and_moves_only_the_arm() -> None:
     command = ik.solve(REACHABLE_WORLD[1], iterations=60)
     assert command.position_error < 1e-3
     moved = np.flatnonzero(np.abs(ik.configuration.q - data.qpos) > 1e-9)
-    assert set(moved) <= set(ik._arm_qadr.tolist()) and len(moved) >= 3  # the extra tree and fingers stay put
+    arm_qpos = model.jnt_qposadr[[model.joint(name).id for name in ik.arm_joints]]
+    assert set(moved) <= set(arm_qpos.tolist()) and len(moved) >= 3  # the extra tree and fingers stay put
     data.ctrl[:] = command.ctrl
     for _ in range(round(PHYSICS_S / model.opt.timestep)):
         mujoco.mj_step(model, data)
@@ -345,11 +346,11 @@ def test_arm_ik_step_equals_mink_with_the_other_dofs_frozen() -> None:
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
     mujoco.mj_forward(model, data)
     ik = ArmRetargeter(model, data, velocity_limits=[1.0] * 7, control_dt=0.04)
-    ik._ee_task.set_target(mink.SE3.from_translation(np.asarray(REACHABLE_WORLD[1])))
-    tasks = [ik._ee_task, ik._posture]
+    tasks = ik.tasks
+    tasks[0].set_target(mink.SE3.from_translation(np.asarray(REACHABLE_WORLD[1])))
     frozen = [d for d in range(model.nv) if d not in set(ik.arm_dofs.tolist())]
-    reference = mink.solve_ik(ik.configuration, tasks, IK_DT, IK_SOLVER, damping=ik.damping, limits=ik._limits,
+    reference = mink.solve_ik(ik.configuration, tasks, IK_DT, IK_SOLVER, damping=ik.damping, limits=ik.limits,
                               constraints=[mink.DofFreezingTask(model, dof_indices=frozen)])
-    reduced = _solve_on_dofs(ik.configuration, tasks, ik._limits, ik.damping, ik.arm_dofs)
+    reduced = _solve_on_dofs(ik.configuration, tasks, ik.limits, ik.damping, ik.arm_dofs)
     np.testing.assert_allclose(reduced, reference, atol=1e-7)
     assert np.abs(reduced[ik.arm_dofs]).max() > 1e-3 and not reduced[frozen].any()

@@ -244,7 +244,7 @@ def test_sweep_seeds_option_overrides_the_scenario(tmp_path, capsys):
 def test_a_recorded_clip_is_turned_to_face_the_robot():
     import dataclasses
 
-    from sim.scenario import _facing_forward
+    from sim.scenario import facing_forward
     from unimask.data.synthetic import walk
 
     clip = walk(2.0, seed=0)
@@ -253,8 +253,8 @@ def test_a_recorded_clip_is_turned_to_face_the_robot():
     local = clip.local_rot.copy()
     local[:, 0] = turn @ local[:, 0]
     turned = dataclasses.replace(clip, local_rot=local, root_pos=clip.root_pos @ turn.T)
-    back = _facing_forward(turned).positions()
-    assert np.allclose(back, _facing_forward(clip).positions(), atol=1e-9)  # the heading is undone
+    back = facing_forward(turned).positions()
+    assert np.allclose(back, facing_forward(clip).positions(), atol=1e-9)  # the heading is undone
     sk = clip.skeleton
     forward = np.cross(back[0, sk.index("LeftUpLeg")] - back[0, sk.index("RightUpLeg")], [0.0, 1.0, 0.0])
     assert forward[2] > 0.99 * np.linalg.norm(forward)  # facing +z, which the scene turns towards the robot

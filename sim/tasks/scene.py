@@ -18,7 +18,7 @@ from sim.human import attach_human
 from sim.human_replay import HumanReplay, MotionClip
 from unimask.skeleton import Skeleton
 
-__all__ = ["Scene", "build_scene"]
+__all__ = ["Scene", "TORCH_THREADS_ENV", "build_scene", "limit_threads"]
 
 
 class Scene(NamedTuple):
@@ -32,7 +32,7 @@ TORCH_THREADS_ENV = "UNIMASK_SIM_TORCH_THREADS"
 
 
 @functools.cache
-def _one_thread_per_process() -> None:
+def limit_threads() -> None:
     """Once per process: numpy's BLAS to one thread, torch to ``$UNIMASK_SIM_TORCH_THREADS`` (default 1)
     intra-op threads. The control loop's IK works on small matrices (about 100 x 100), which multi-threaded
     BLAS made 4x slower per episode; the predictor runs batch 1, where a second torch thread buys 1.5 ms idle
@@ -58,7 +58,7 @@ def build_scene(robot: str | RobotAdapter | mujoco.MjSpec, skeleton: Skeleton, c
         human_yaw_deg: the human's heading about +z [deg]; 0 faces +x (towards the arm).
         extend: adds task bodies (objects, markers) to the spec before it is compiled.
     """
-    _one_thread_per_process()
+    limit_threads()
     spec = robot if isinstance(robot, mujoco.MjSpec) else load_scene_spec(robot)
     attach_human(spec, skeleton)
     if extend is not None:
