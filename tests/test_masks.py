@@ -170,7 +170,7 @@ def test_tokens_to_joints_and_config_errors():
 
 
 def test_reading_errors_corrupt_a_copy_reproducibly():
-    from unimask.masks import ReadingErrors, corrupt_readings
+    from unimask.readings import ReadingErrors, corrupt_readings
 
     clean = torch.zeros(256, 35, 22, 3)
     errors = ReadingErrors(noise_m=0.02, noise_correlation_frames=2.5, outlier_p=0.05, outlier_m=0.15)

@@ -27,9 +27,10 @@ from unimask.config import (
 )
 from unimask.data import h36m
 from unimask.data.windows import WindowSource, h36m_test_starts
-from unimask.masks import corrupt_readings, forecast_mask, sample_training_mask
+from unimask.masks import forecast_mask, sample_training_mask
 from unimask.metrics import HORIZONS_MS, horizon_frames, mpjpe_at
 from unimask.model import UniMaskM
+from unimask.readings import corrupt_readings
 from unimask.skeleton import Skeleton, h36m_skeleton
 from unimask.train_config import DataConfig, OptimConfig, TrainConfig, load_train_config, to_toml
 from unimask.training import (

@@ -15,7 +15,8 @@ from unimask.config import (
     load_dataclass,
     load_toml,
 )
-from unimask.masks import ReadingErrors, TrainingMaskConfig
+from unimask.masks import TrainingMaskConfig
+from unimask.readings import ReadingErrors
 
 __all__ = ["DATASETS", "FRAMES", "DataConfig", "OptimConfig", "TrainConfig", "load_train_config", "to_toml"]
 
