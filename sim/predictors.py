@@ -25,14 +25,13 @@ checkpoint). A scenario names a predictor by
 
 from __future__ import annotations
 
-import importlib
 import inspect
-import re
 from importlib.metadata import entry_points
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from sim.plugins import CLASS_PATH, load_class
 from unimask.skeleton import Skeleton
 
 __all__ = ["ENTRY_POINT_GROUP", "OnlinePredictor", "PredictorError", "CheckedPredictor", "installed_predictors",
@@ -40,7 +39,6 @@ __all__ = ["ENTRY_POINT_GROUP", "OnlinePredictor", "PredictorError", "CheckedPre
 
 ENTRY_POINT_GROUP = "unimask_sim.predictors"
 PROTOCOL = "reset(skeleton, fps, t_pred) and step(positions, visible, t) -> (now, future)"
-_CLASS_PATH = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_][\w.]*$")
 
 
 @runtime_checkable
@@ -61,31 +59,15 @@ def installed_predictors() -> dict[str, str]:
 
 def is_plugin(name: str) -> bool:
     """Whether ``name`` names a plug-in (an entry point or "module:Class") rather than a built-in."""
-    return bool(_CLASS_PATH.match(name)) or name in installed_predictors()
+    return bool(CLASS_PATH.match(name)) or name in installed_predictors()
 
 
 def load_plugin_class(name: str) -> type:
     """The class that ``name`` ("module:Class" or an entry point's name) refers to, checked against the
     protocol; PredictorError names what is missing."""
-    target = installed_predictors().get(name, name)
-    module_name, _, attr = target.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except Exception as exc:  # the user's module: any error in it is theirs to see, in one line
-        raise PredictorError(f"predictor {name!r}: cannot import module {module_name!r} "
-                             f"({type(exc).__name__}: {exc}); is it on PYTHONPATH?") from None
-    obj: Any = module
-    for part in attr.split("."):
-        if not hasattr(obj, part):
-            raise PredictorError(f"predictor {name!r}: module {module_name!r} has no {attr!r}")
-        obj = getattr(obj, part)
-    if not inspect.isclass(obj):
-        raise PredictorError(f"predictor {name!r}: {target} is a {type(obj).__name__}, expected a class")
-    missing = [m for m in ("reset", "step") if not callable(getattr(obj, m, None))]
-    if missing:
-        raise PredictorError(f"predictor {name!r}: class {obj.__qualname__} has no {' or '.join(missing)} method; "
-                             f"the protocol is {PROTOCOL}")
-    return obj
+    installed = installed_predictors()
+    key = f"predictor {name!r} (an entry point)" if name in installed else "predictor"
+    return load_class(installed.get(name, name), key, ("reset", "step"), PROTOCOL, PredictorError)
 
 
 def check_plugin_params(name: str, params: dict[str, Any]) -> None:

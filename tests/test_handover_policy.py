@@ -69,9 +69,10 @@ def test_the_documented_example_policy_runs_from_the_command_line(tmp_path):
 
 @pytest.mark.parametrize("spec, message", [
     ("custom_policy", r'expected "package.module:Class"'),
-    ("no_such_module:Policy", "cannot import 'no_such_module'"),
-    ("sim.tasks.handover_policy:Nothing", "has no class 'Nothing'"),
-    (f"{__name__}:NoReset", "NoReset lacks reset"),
+    ("no_such_module:Policy", "cannot import module 'no_such_module'"),
+    ("sim.tasks.handover_policy:Nothing", "module 'sim.tasks.handover_policy' has no 'Nothing'"),
+    ("sim.tasks.handover_policy:GRIPPER_COMMANDS", r"GRIPPER_COMMANDS is not a class \(it is a tuple\)"),
+    (f"{__name__}:NoReset", "class NoReset has no reset method"),
 ])
 def test_a_bad_policy_fails_when_the_scenario_loads_naming_it(spec, message):
     with pytest.raises(ConfigError, match=rf"bad.toml: invalid \[handover\]: handover.policy .*{message}"):

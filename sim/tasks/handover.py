@@ -37,13 +37,12 @@ import mujoco
 import numpy as np
 
 from sim.assets import PANDA, RobotAdapter
-from sim.human_replay import human_contacts
 from sim.retarget import ArmRetargeter
 from sim.safety import SafetyMonitor, subtree_geoms
 from sim.tasks.forecast_log import ForecastLog
 from sim.tasks.handover_config import OBJECT_SHAPES, HandoverConfig
 from sim.tasks.handover_metrics import episode_metrics
-from sim.tasks.handover_object import Fingers, add_handover_object, object_touches
+from sim.tasks.handover_object import Fingers, add_handover_object, object_touches, robot_human_contacts
 from sim.tasks.handover_policy import check_command, load_policy
 from sim.tasks.perceiver import Percept, Sensed, make_perceiver
 from sim.tasks.perception import PerceptionConfig, build_perception
@@ -401,7 +400,7 @@ class HandoverTask:
         if self.phase in ("wait", "reach") and object_touches(self.data, self._object_geom, self._robot_geom_set):
             self.pre_approach_contact_steps += 1
             self.first_pre_approach_contact = self.first_pre_approach_contact or round(t, 6)
-        contacts = _robot_human_contacts(self.model, self.data)
+        contacts = robot_human_contacts(self.model, self.data)
         self._human_contact_count = len(contacts)
         ee = self.data.site(self.robot.ee_site).xpos
         hand_end = self.data.xpos[self.replay.layout.body_ids[list(self._joints.values())[1]]]
@@ -439,14 +438,8 @@ class HandoverTask:
         if self.outcome is None:
             self.outcome = outcome
 
-
     # -- results --
 
     def metrics(self) -> dict:
         """The episode's metrics (deterministic for a seed: no wall-clock times here)."""
         return episode_metrics(self)
-
-
-def _robot_human_contacts(model: mujoco.MjModel, data: mujoco.MjData) -> list[tuple[str, str]]:
-    """(human geom, robot geom) pairs in contact; the object and the scene do not count."""
-    return [(h, o) for h, o in human_contacts(model, data) if o != "handover_object"]

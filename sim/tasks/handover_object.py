@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import mujoco
 
-__all__ = ["FINGER_GAP_LIMIT_M", "Fingers", "add_handover_object", "object_touches"]
+from sim.human_replay import human_contacts
+
+__all__ = ["FINGER_GAP_LIMIT_M", "Fingers", "add_handover_object", "object_touches", "robot_human_contacts"]
 
 FINGER_GAP_LIMIT_M = 0.2  # farther finger gaps read as this (mj_geomDistance stops searching there)
 
@@ -67,3 +69,7 @@ def object_touches(data: mujoco.MjData, object_geom: int, geoms: set[int]) -> bo
     return any({int(c.geom1), int(c.geom2)} & geoms and object_geom in (c.geom1, c.geom2)
                for c in data.contact[: data.ncon])
 
+
+def robot_human_contacts(model: mujoco.MjModel, data: mujoco.MjData) -> list[tuple[str, str]]:
+    """(human geom, robot geom) pairs in contact; the object and the scene do not count."""
+    return [(h, o) for h, o in human_contacts(model, data) if o != "handover_object"]

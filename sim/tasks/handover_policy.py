@@ -18,10 +18,9 @@ the object really is) is not on that list: a policy that reads private task stat
 
 from __future__ import annotations
 
-import importlib
-
 import numpy as np
 
+from sim.plugins import load_class
 from sim.tasks.perceiver import Percept
 
 __all__ = ["HandoverPolicy", "load_policy", "check_command"]
@@ -103,22 +102,8 @@ def load_policy(spec: str) -> type:
     """
     if not spec:
         return HandoverPolicy
-    module_name, _, class_name = spec.partition(":")
-    if not module_name or not class_name:
-        raise ValueError(f"handover.policy {spec!r}: expected \"package.module:Class\" (or \"\" for the built-in)")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as err:
-        raise ValueError(f"handover.policy {spec!r}: cannot import {module_name!r} ({err}); is it on "
-                         "PYTHONPATH or installed?") from None
-    cls = getattr(module, class_name, None)
-    if not isinstance(cls, type):
-        raise ValueError(f"handover.policy {spec!r}: {module_name} has no class {class_name!r}")
-    missing = [name for name in ("reset", "__call__") if not callable(getattr(cls, name, None))]
-    if missing:
-        raise ValueError(f"handover.policy {spec!r}: {class_name} lacks {', '.join(missing)} (a policy has reset() "
-                         "and __call__(percept, ee) -> (target, quat, gripper), see sim.tasks.handover_policy)")
-    return cls
+    return load_class(spec, "handover.policy", ("reset", "__call__"),
+                      "reset() and __call__(percept, ee) -> (target, quat, gripper), see sim.tasks.handover_policy")
 
 
 def check_command(policy, command) -> tuple[np.ndarray, np.ndarray, str]:
