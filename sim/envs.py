@@ -158,6 +158,7 @@ class HandoverEnv(_TestbedEnv):
                  randomize: bool = True, flatten: bool = False, render_mode: str | None = None,
                  scenario: str | None = None) -> None:
         self._scenario = _handover_scenario(scenario) if scenario else None
+        self._scenes: dict[str, HandoverTask] = {}  # object shape → the task whose scene holds that object
         if self._scenario is not None:
             self.config, self.perception = self._scenario.handover, self._scenario.perception
             self.predictor_name, self.randomize = self._scenario.predictor.name, True
@@ -174,18 +175,31 @@ class HandoverEnv(_TestbedEnv):
         self.action_space = spaces.Box(-1.0, 1.0, (arm + 1,), np.float32)
 
     def _build(self, clip, seed: int) -> None:
-        self._use(HandoverTask(clip, clip.skeleton, self.perception, self.predictor_name, self.config, seed=seed))
+        if not self._restart(clip, seed):
+            self._use(HandoverTask(clip, clip.skeleton, self.perception, self.predictor_name, self.config, seed=seed))
 
     def _build_episode(self, seed: int) -> None:
         """The scenario's episode ``seed``, exactly as the runner builds it."""
-        from sim.scenario import build_task
+        from sim.scenario import build_task, make_motion
 
-        self._use(build_task(self._scenario, seed))
+        if not self._restart(make_motion(self._scenario, seed), seed):
+            self._use(build_task(self._scenario, seed))
+
+    def _restart(self, clip, seed: int) -> bool:
+        """Play episode ``seed`` in a scene compiled before (one per object shape: the scene holds the
+        object), as :meth:`HandoverTask.restart` allows; False when none fits."""
+        task = self._scenes.get(self.config.draw_object(seed)[0])
+        if task is None or not task.restart(clip, seed):
+            return False
+        self._use(task)
+        return True
 
     def _use(self, task: HandoverTask) -> None:
-        """Act on ``task`` from now on (a new scene: a renderer of the old one is closed)."""
+        """Act on ``task`` from now on (another scene: a renderer of the old one is closed)."""
+        if task is not getattr(self, "task", None):
+            self._drop_renderer()
         self.task = task
-        self._drop_renderer()
+        self._scenes[task.object_shape] = task
         model, arm = self.task.model, self.task.arm
         joints = [model.joint(n).id for n in arm.arm_joints]
         self._arm_qadr = model.jnt_qposadr[joints]

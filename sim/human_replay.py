@@ -14,7 +14,7 @@ from sim.human import R_WORLD_FROM_SKEL, joint_clusters, rot_z
 from unimask.rotations import matrix_to_quat, slerp
 from unimask.skeleton import LIMBS, Skeleton
 
-__all__ = ["HumanLayout", "HumanReplay", "MotionClip", "human_contacts"]
+__all__ = ["HumanLayout", "HumanReplay", "MotionClip", "human_contacts", "same_tree"]
 
 
 # --- Reading the compiled model --------------------------------------------------------------------
@@ -134,12 +134,16 @@ class HumanReplay:
                  yaw: float = 0.0) -> None:
         self.model, self.data, self.skeleton = model, data, skeleton
         self.layout = HumanLayout.from_model(model, skeleton, name_prefix)
-        self.fps = float(clip.fps)
-        self._quat_body, self._root_skel = _replay_tracks(skeleton, clip)
+        self.set_clip(clip)
         adr = self.layout.qpos_adr
         self._root_qpos = adr[0] + np.arange(7)
         self._ball_qpos = (adr[1:, None] + np.arange(4)).reshape(-1)  # ball quaternions, joints 1..J-1
         self.place(position_world, yaw)
+
+    def set_clip(self, clip: MotionClip) -> None:
+        """Replay ``clip`` from now on (on the same skeleton: the MJCF human was built from its bone lengths)."""
+        self._quat_body, self._root_skel = _replay_tracks(self.skeleton, clip)
+        self.fps = float(clip.fps)
 
     @property
     def num_frames(self) -> int:
@@ -197,7 +201,7 @@ def _replay_tracks(skeleton: Skeleton, clip: MotionClip) -> tuple[np.ndarray, np
     ``R L_j R^T`` and the free joint's is ``Rz(yaw) R L_root R^T`` (the yaw is applied at replay).
     """
     clip_skeleton = getattr(clip, "skeleton", None)
-    if clip_skeleton is not None and _tree_differs(skeleton, clip_skeleton):
+    if clip_skeleton is not None and not same_tree(skeleton, clip_skeleton):
         raise ValueError(f"clip is on skeleton {clip_skeleton.name!r} ({clip_skeleton.num_joints} joints), the human "
                          f"on {skeleton.name!r} ({skeleton.num_joints} joints): names, parents or offsets differ")
     if getattr(clip, "frame_offsets", None) is not None:
@@ -217,10 +221,10 @@ def _replay_tracks(skeleton: Skeleton, clip: MotionClip) -> tuple[np.ndarray, np
     return matrix_to_quat(rot_body), root_pos + skeleton.offsets[0]
 
 
-def _tree_differs(a: Skeleton, b: Skeleton) -> bool:
-    """True if two skeletons differ in what the MJCF human is built from (the predicted subset may differ)."""
-    return (a.joint_names != b.joint_names or a.parents != b.parents
-            or not np.allclose(a.offsets, b.offsets, atol=1e-9))
+def same_tree(a: Skeleton, b: Skeleton) -> bool:
+    """Whether two skeletons agree in what the MJCF human is built from (the predicted subset may differ)."""
+    return (a.joint_names == b.joint_names and a.parents == b.parents
+            and np.allclose(a.offsets, b.offsets, atol=1e-9))
 
 
 # --- Contacts --------------------------------------------------------------------------------------

@@ -231,6 +231,35 @@ def test_a_scenario_env_starts_the_benchmarks_episode_of_each_seed():
         gym.make(HANDOVER, scenario=path.replace("handover.toml", "teleop_latency.toml"))
 
 
+def test_an_env_reuses_its_compiled_scenes_and_plays_each_episode_bit_for_bit():
+    """A reset plays the seed's episode in a scene compiled before when the object's shape allows (the mass
+    set in place, the clip swapped): the model equals a freshly compiled one, and 60 steps of the expert's
+    actions (perception, predictor, IK, physics) give the observations and rewards of a fresh env."""
+    from sim.scenario import build_task, load_scenario
+
+    path = str(Path(__file__).resolve().parents[1] / "scenarios" / "handover.toml")
+    env = gym.make(HANDOVER, scenario=path)
+    scenario, _ = load_scenario(path)
+    seeds = (3, 7, 0, 5, 3)
+    tasks = []
+    for seed in seeds:
+        fresh_env = gym.make(HANDOVER, scenario=path)
+        obs, _ = env.reset(seed=seed)
+        fresh_obs, _ = fresh_env.reset(seed=seed)
+        task = env.unwrapped.task
+        tasks.append(task)
+        fresh_model = build_task(scenario, seed).model
+        for name in ("body_mass", "body_inertia", "body_invweight0", "dof_M0", "dof_invweight0", "body_subtreemass"):
+            np.testing.assert_array_equal(getattr(task.model, name), getattr(fresh_model, name), err_msg=name)
+        for _ in range(60):
+            for key in obs:
+                np.testing.assert_array_equal(obs[key], fresh_obs[key], err_msg=key)
+            obs, reward, *_ = env.step(env.unwrapped.expert_action())
+            fresh_obs, fresh_reward, *_ = fresh_env.step(fresh_env.unwrapped.expert_action())
+            assert reward == fresh_reward
+    assert any(a is b for a, b in zip(tasks, tasks[1:])) or tasks[0] is tasks[-1]  # a scene was reused
+
+
 def test_rendering_follows_each_reset_to_its_new_scene(offscreen_gl):
     env = gym.make(HANDOVER, render_mode="rgb_array")
     env.reset(seed=0)

@@ -31,22 +31,27 @@ The built-in policy and the protocol of your own: :mod:`sim.tasks.handover_polic
 from __future__ import annotations
 
 import time
-from typing import NamedTuple
 
 import mujoco
 import numpy as np
 
 from sim.assets import PANDA, RobotAdapter
+from sim.human_replay import same_tree
 from sim.retarget import ArmRetargeter
 from sim.safety import SafetyMonitor, subtree_geoms
 from sim.tasks.forecast_log import ForecastLog
-from sim.tasks.handover_config import OBJECT_SHAPES, HandoverConfig
-from sim.tasks.handover_metrics import episode_metrics
-from sim.tasks.handover_object import Fingers, add_handover_object, object_touches, robot_human_contacts
+from sim.tasks.handover_config import HandoverConfig
+from sim.tasks.handover_metrics import HandoverStep, episode_metrics, step_columns
+from sim.tasks.handover_object import (
+    Fingers,
+    add_handover_object,
+    object_touches,
+    robot_human_contacts,
+    set_object_mass,
+)
 from sim.tasks.handover_policy import check_command, load_policy
 from sim.tasks.perceiver import Percept, Sensed, make_perceiver
 from sim.tasks.perception import PerceptionConfig, build_perception
-from sim.tasks.protocol import xyz_columns
 from sim.tasks.scene import build_scene
 from unimask.data.synthetic import Clip
 from unimask.skeleton import Skeleton
@@ -55,25 +60,6 @@ __all__ = ["OUTCOMES", "HandoverConfig", "HandoverStep", "HandoverTask"]
 
 OUTCOMES = ("success", "contact", "drop", "timeout")
 _UP = np.array([0.0, 0.0, 1.0])
-
-
-class HandoverStep(NamedTuple):
-    """One control step of a handover (world frame, metres, seconds)."""
-
-    t: float
-    phase: str
-    percept: Percept
-    object_true: np.ndarray  # (3,)
-    object_estimate: np.ndarray  # (3,) from the reconstruction
-    target: np.ndarray  # (3,) end-effector target
-    ee: np.ndarray  # (3,) after the physics steps
-    gripper: float  # opening [m]: the gap between the fingers
-    fingers_on_object: int  # 0, 1 or 2
-    human_holds: bool
-    human_contacts: int
-    plan_ms: float  # policy + IK
-    aim: np.ndarray  # (3,) where the policy heads (the meeting point, before the speed limit)
-    separation_m: float  # closest robot–human distance after the physics steps
 
 
 class HandoverTask:
@@ -109,10 +95,7 @@ class HandoverTask:
         self._joints = {name: skeleton.index(name) for name in (f"{side}Hand", f"{side[0]}_Wrist_End")}
         predicted = list(skeleton.predicted)
         self._predicted_joints = {name: predicted.index(j) for name, j in self._joints.items()}
-        draw = np.random.default_rng([seed, 11])
-        self.object_shape = config.object_shape if config.object_shape != "random" else \
-            OBJECT_SHAPES[int(draw.integers(len(OBJECT_SHAPES)))]
-        self.object_mass_kg = float(draw.uniform(*config.object_mass_kg))
+        self.object_shape, self.object_mass_kg = config.draw_object(seed)
         scene = build_scene(robot, skeleton, clip, human_position=human_position, extend=self._add_object)
         self.model, self.data, self.replay = scene
         robot.check(self.model)
@@ -220,6 +203,23 @@ class HandoverTask:
         self._human_contact_count = 0
         self.min_hand_distance = np.inf
 
+    def restart(self, clip: Clip, seed: int) -> bool:
+        """Start episode ``seed`` on ``clip`` in this task's compiled scene, as a new ``HandoverTask`` with
+        that clip and seed would start it (bit for bit, tested): the object's mass is set in place, the
+        human replays the new clip. False, and nothing changed, when that episode needs another scene: an
+        object of another shape, or a clip on another skeleton."""
+        shape, mass = self.config.draw_object(seed)
+        if shape != self.object_shape or not same_tree(self.skeleton, clip.skeleton):
+            return False
+        cfg = self.config
+        set_object_mass(self.model, self.data, shape, cfg.object_radius_m, cfg.object_height_m, mass)
+        self.clip, self.object_mass_kg = clip, mass
+        self.replay.set_clip(clip)
+        if self.perceiver.oracle is not None:
+            self.perceiver.oracle.read(self.replay)
+        self.reset(seed)
+        return True
+
     def _start_at_ready_pose(self) -> None:
         """Put the arm (joints and actuator targets) at the ready pose, solved by IK from the home keyframe."""
         self.arm.reset()
@@ -242,11 +242,7 @@ class HandoverTask:
 
     def step_columns(self, record: HandoverStep) -> dict:
         """steps.csv's handover columns for one step."""
-        return {"phase": record.phase, **xyz_columns("ee", record.ee), **xyz_columns("target", record.target),
-                **xyz_columns("aim", record.aim), **xyz_columns("object", record.object_true),
-                "gripper_m": round(record.gripper, 6), "fingers_on_object": record.fingers_on_object,
-                "human_holds": int(record.human_holds), "robot_human_contacts": record.human_contacts,
-                "separation_m": round(record.separation_m, 6)}
+        return step_columns(record)
 
     def status(self, record: HandoverStep) -> str:
         return f"phase {record.phase}   outcome {self.outcome or '-'}"

@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+
 from sim.safety import SsmParameters
 from sim.tasks.common import check_ranges
 from sim.tasks.handover_policy import load_policy
@@ -81,6 +83,13 @@ class HandoverConfig:
     ik_human_clearance_m: float = 0.05
     ik_table_clearance_m: float = 0.01
     policy: str = ""
+
+    def draw_object(self, seed: int) -> tuple[str, float]:
+        """The object of episode ``seed``: its shape ("random" drawn first) and its mass [kg]."""
+        draw = np.random.default_rng([seed, 11])
+        shape = self.object_shape if self.object_shape != "random" else \
+            OBJECT_SHAPES[int(draw.integers(len(OBJECT_SHAPES)))]
+        return shape, float(draw.uniform(*self.object_mass_kg))
 
     def __post_init__(self) -> None:
         if self.hand not in ("right", "left"):

@@ -1,11 +1,45 @@
-"""A handover episode's metrics: its outcome and times (time to handover, restricted to the timeout for
-failures), the safety summary, the arm's peak joint speeds and the open-loop forecast error."""
+"""What a handover reports: each control step's record (:class:`HandoverStep`, the columns it adds to
+``steps.csv``) and the episode's metrics (outcome and times, the time to handover restricted to the timeout
+for failures, the safety summary, the arm's peak joint speeds and the open-loop forecast error)."""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
-__all__ = ["episode_metrics"]
+from sim.tasks.perceiver import Percept
+from sim.tasks.protocol import xyz_columns
+
+__all__ = ["HandoverStep", "episode_metrics", "step_columns"]
+
+
+class HandoverStep(NamedTuple):
+    """One control step of a handover (world frame, metres, seconds)."""
+
+    t: float
+    phase: str
+    percept: Percept
+    object_true: np.ndarray  # (3,)
+    object_estimate: np.ndarray  # (3,) from the reconstruction
+    target: np.ndarray  # (3,) end-effector target
+    ee: np.ndarray  # (3,) after the physics steps
+    gripper: float  # opening [m]: the gap between the fingers
+    fingers_on_object: int  # 0, 1 or 2
+    human_holds: bool
+    human_contacts: int
+    plan_ms: float  # policy + IK
+    aim: np.ndarray  # (3,) where the policy heads (the meeting point, before the speed limit)
+    separation_m: float  # closest robot–human distance after the physics steps
+
+
+def step_columns(record: HandoverStep) -> dict:
+    """steps.csv's handover columns for one step."""
+    return {"phase": record.phase, **xyz_columns("ee", record.ee), **xyz_columns("target", record.target),
+            **xyz_columns("aim", record.aim), **xyz_columns("object", record.object_true),
+            "gripper_m": round(record.gripper, 6), "fingers_on_object": record.fingers_on_object,
+            "human_holds": int(record.human_holds), "robot_human_contacts": record.human_contacts,
+            "separation_m": round(record.separation_m, 6)}
 
 
 def _joint_speed_summary(task) -> dict:

@@ -7,7 +7,8 @@ import mujoco
 
 from sim.human_replay import human_contacts
 
-__all__ = ["FINGER_GAP_LIMIT_M", "Fingers", "add_handover_object", "object_touches", "robot_human_contacts"]
+__all__ = ["FINGER_GAP_LIMIT_M", "Fingers", "add_handover_object", "object_touches", "robot_human_contacts",
+           "set_object_mass"]
 
 FINGER_GAP_LIMIT_M = 0.2  # farther finger gaps read as this (mj_geomDistance stops searching there)
 
@@ -30,6 +31,21 @@ def add_handover_object(spec: mujoco.MjSpec, shape: str, radius_m: float, height
     spec.add_equality(name="handover_grip", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
                       name1="handover_object", name2="handover_holder",
                       data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0], solref=[0.01, 1.0])
+
+
+def set_object_mass(model: mujoco.MjModel, data: mujoco.MjData, shape: str, radius_m: float, height_m: float,
+                    mass_kg: float) -> None:
+    """Give a compiled scene's object another mass in place. The mass and inertia are those MuJoCo's
+    compiler gives the object on its own and the constants it derives from them are recomputed
+    (``mj_setConst``), so the model equals one compiled with that mass, bit for bit (tested): scaling the
+    inertia by hand does not (its last bits differ)."""
+    spec = mujoco.MjSpec()
+    add_handover_object(spec, shape, radius_m, height_m, mass_kg)
+    alone = spec.compile()
+    source, target = alone.body("handover_object").id, model.body("handover_object").id
+    for field in ("body_mass", "body_inertia", "body_ipos", "body_iquat"):
+        getattr(model, field)[target] = getattr(alone, field)[source]
+    mujoco.mj_setConst(model, data)
 
 
 class Fingers:

@@ -96,12 +96,17 @@ class OracleTrack:
     """
 
     def __init__(self, replay, predicted, t_pred: int = 25, fps: float = 25.0, hold_present: bool = False) -> None:
-        self.t_pred, self.fps, self.clip_fps = t_pred, fps, replay.fps
+        self.t_pred, self.fps, self.predicted = t_pred, fps, np.asarray(predicted)
         self.hold_present = hold_present
+        self.read(replay)
+
+    def read(self, replay) -> None:
+        """Read the replay's clip (again, after :meth:`sim.human_replay.HumanReplay.set_clip`)."""
+        self.clip_fps = replay.fps
         track = []
         for i in range(replay.num_frames):
             replay.set_time(i / replay.fps)
-            track.append(replay.joint_positions_world()[np.asarray(predicted)])
+            track.append(replay.joint_positions_world()[self.predicted])
         replay.set_time(0.0)
         self.track = np.stack(track)  # (T, P, 3)
 
