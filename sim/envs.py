@@ -322,7 +322,10 @@ class TeleopEnv(_TestbedEnv):
         self.action_space = spaces.Box(-1.0, 1.0, (dim,), np.float32)
 
     def _build(self, seed: int) -> None:
+        """Episode ``seed``: in the scene compiled before when the clip allows (:meth:`TeleopTask.restart`)."""
         clip = make_clip(self.motion, duration=10.0, seed=seed)
+        if getattr(self, "task", None) is not None and self.task.restart(clip, seed):
+            return
         self.task = TeleopTask(clip, clip.skeleton, self.perception, self.predictor_name, self.teleop, seed=seed)
         self._drop_renderer()
         model = self.task.model

@@ -260,6 +260,26 @@ def test_an_env_reuses_its_compiled_scenes_and_plays_each_episode_bit_for_bit():
     assert any(a is b for a, b in zip(tasks, tasks[1:])) or tasks[0] is tasks[-1]  # a scene was reused
 
 
+def test_teleop_reuses_its_scene_and_plays_each_episode_bit_for_bit():
+    """Teleop-v0 swaps the clip on reset instead of compiling the scene again; each episode's observations
+    and rewards equal a fresh env's, over two resets of other seeds."""
+    env = gym.make(TELEOP)
+    rng = np.random.default_rng(0)
+    first = None
+    for seed in (4, 9):
+        obs, _ = env.reset(seed=seed)
+        first = first or env.unwrapped.task
+        fresh = gym.make(TELEOP)
+        fresh_obs, _ = fresh.reset(seed=seed)
+        for _ in range(30):
+            for key in obs:
+                np.testing.assert_array_equal(obs[key], fresh_obs[key], err_msg=key)
+            action = rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
+            (obs, reward, *_), (fresh_obs, fresh_reward, *_) = env.step(action), fresh.step(action)
+            assert reward == fresh_reward
+    assert env.unwrapped.task is first  # one scene for both episodes
+
+
 def test_rendering_follows_each_reset_to_its_new_scene(offscreen_gl):
     env = gym.make(HANDOVER, render_mode="rgb_array")
     env.reset(seed=0)

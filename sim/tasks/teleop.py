@@ -37,6 +37,7 @@ import mujoco
 import numpy as np
 
 from sim.human import R_WORLD_FROM_SKEL
+from sim.human_replay import same_tree
 from sim.humanoid import humanoid_file, humanoid_scene_spec
 from sim.retarget import AvatarRetargeter
 from sim.tasks.common import check_ranges
@@ -220,6 +221,21 @@ class TeleopTask:
         self.steps_total = int(round(min(config.duration_s, self.replay.duration) * control_hz))
         self.seed = seed
         self.reset(seed)
+
+    def restart(self, clip: Clip, seed: int) -> bool:
+        """Start episode ``seed`` on ``clip`` in this task's compiled scene, as a new ``TeleopTask`` with that
+        clip and seed would (bit for bit, tested); False, and nothing changed, for a clip on another skeleton
+        or with another joint map."""
+        aliases = getattr(clip, "meta", {}).get("joint_map")
+        if not same_tree(self.clip.skeleton, clip.skeleton) or aliases != getattr(self.clip, "meta", {}).get("joint_map"):
+            return False
+        self.clip = clip
+        self.replay.set_clip(clip)
+        if self.perceiver.oracle is not None:
+            self.perceiver.oracle.read(self.replay)
+        self.steps_total = int(round(min(self.config.duration_s, self.replay.duration) * self.control_hz))
+        self.reset(seed)
+        return True
 
     def reset(self, seed: int | None = None) -> None:
         mujoco.mj_resetData(self.model, self.data)
