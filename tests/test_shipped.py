@@ -38,9 +38,9 @@ def test_h36m_forecast_beats_zero_velocity_on_builtin_motion():
     assert ours[3] < 0.8 * zv[3]  # 400 ms
 
 
-@pytest.mark.skipif("h36m-world" not in SHIPPED, reason="h36m-world is not shipped")
-def test_h36m_world_beats_zero_velocity_in_the_world_frame_and_keeps_idle_still():
-    model = load_predictor("h36m-world", frame="world")
+@pytest.mark.parametrize("name", [n for n in ("h36m-world", "h36m-world-fast") if n in SHIPPED])
+def test_h36m_world_beats_zero_velocity_in_the_world_frame_and_keeps_idle_still(name):
+    model = load_predictor(name, frame="world")
     spec = EvalSpec(dataset="synthetic", frame="world")
     result = evaluate(spec, load_test_sequences("synthetic", None, frame="world"),
                       {"zero-velocity": ZeroVelocity(), "model": model})
