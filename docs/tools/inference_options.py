@@ -16,13 +16,13 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import statistics
-import time
 import warnings
 from pathlib import Path
 
+import numpy as np
 import torch
 
+from unimask.bench import time_call
 from unimask.checkpoints import load_checkpoint
 from unimask.data.synthetic import make_clip
 from unimask.fileio import atomic_write
@@ -67,14 +67,7 @@ def options(model, example: tuple[torch.Tensor, torch.Tensor], with_compile: boo
 
 
 def median_ms(run, x, visible, repeats: int) -> float:
-    for _ in range(5):
-        run(x, visible)
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        run(x, visible)
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+    return 1e3 * float(np.median(time_call(lambda: run(x, visible), repeats)))
 
 
 def measure(checkpoint: str, batch: int, repeats: int, with_compile: bool) -> dict:

@@ -10,9 +10,6 @@ collision pairs), the IK target switched 30 cm every call so that each call runs
 
 from __future__ import annotations
 
-import statistics
-import time
-
 import mujoco
 import numpy as np
 
@@ -21,6 +18,7 @@ from sim.assets import PANDA, load_scene_spec
 from sim.human import attach_human
 from sim.safety import subtree_geoms
 from sim.tasks.handover_object import add_handover_object
+from unimask.bench import time_call
 from unimask.data.synthetic import reach_handover
 
 
@@ -39,12 +37,7 @@ def scene(kinematic: bool) -> mujoco.MjModel:
 
 
 def median_ms(call, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        call()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+    return 1e3 * float(np.median(time_call(call, repeats)))
 
 
 def measure(kinematic: bool) -> dict:

@@ -215,8 +215,7 @@ class HandoverTask:
         set_object_mass(self.model, self.data, shape, cfg.object_radius_m, cfg.object_height_m, mass)
         self.clip, self.object_mass_kg = clip, mass
         self.replay.set_clip(clip)
-        if self.perceiver.oracle is not None:
-            self.perceiver.oracle.read(self.replay)
+        self.perceiver.follow_clip(self.replay)
         self.reset(seed)
         return True
 

@@ -177,6 +177,12 @@ class Perceiver:
         self.joint_map = joint_map
         self.cameras = next((s for s in pipeline.stages if isinstance(s, Cameras)), None)
 
+    def follow_clip(self, replay) -> None:
+        """After the replay's clip was swapped (:meth:`sim.human_replay.HumanReplay.set_clip`): the oracle
+        reads the new clip; a predictor only sees what the sensor reports, so it needs nothing."""
+        if self.oracle is not None:
+            self.oracle.read(replay)
+
     def reset(self, seed: int | np.random.Generator) -> None:
         self.pipeline.reset(seed)
         if self.predictor is not None:

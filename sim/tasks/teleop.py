@@ -231,8 +231,7 @@ class TeleopTask:
             return False
         self.clip = clip
         self.replay.set_clip(clip)
-        if self.perceiver.oracle is not None:
-            self.perceiver.oracle.read(self.replay)
+        self.perceiver.follow_clip(self.replay)
         self.steps_total = int(round(min(self.config.duration_s, self.replay.duration) * self.control_hz))
         self.reset(seed)
         return True
