@@ -182,6 +182,8 @@ class ArmRetargeter:
         limited = [j for j in range(ik.njnt) if ik.jnt_limited[j] and int(ik.jnt_type[j]) in ACTUATED_JOINT_TYPES]
         self._limited_qadr, self._limited_range = ik.jnt_qposadr[limited], ik.jnt_range[limited]
         self.configuration = mink.Configuration(ik, self._ik_qpos(data.qpos, data.qpos))
+        self._follow_mocap()
+        self.configuration.update()
         self._ee_task = mink.FrameTask(ee_site, "site", position_cost=position_cost, orientation_cost=0.0,
                                        lm_damping=0.1)
         posture_costs = np.zeros(ik.nv)
@@ -241,7 +243,14 @@ class ArmRetargeter:
     def reset(self, qpos: npt.ArrayLike | None = None) -> None:
         """Restart the warm start from ``qpos`` (nq,), or from the simulation's current ``data.qpos``."""
         qpos = self.data.qpos if qpos is None else qpos
+        self._follow_mocap()
         self.configuration.update(self._ik_qpos(qpos, qpos))
+
+    def _follow_mocap(self) -> None:
+        """The IK's copy of the world takes the simulation's mocap poses (a kinematic human, a held object's
+        holder): the collision limits must see them where they are, and ``update`` only sets qpos."""
+        self.configuration.data.mocap_pos[:] = self.data.mocap_pos
+        self.configuration.data.mocap_quat[:] = self.data.mocap_quat
 
     def _ik_qpos(self, arm_qpos: npt.ArrayLike, world_qpos: npt.ArrayLike) -> np.ndarray:
         """The IK configuration: the arm from ``arm_qpos`` (the warm start), everything else from ``world_qpos``
@@ -286,6 +295,7 @@ class ArmRetargeter:
         Raises:
             ValueError: a non-finite or malformed target, a bad gripper command.
         """
+        self._follow_mocap()
         self.configuration.update(self._ik_qpos(self.configuration.q, self.data.qpos))
         target, clamped = self.clamp(target_pos_world)
         gripper_targets = self.gripper_targets(gripper)

@@ -85,6 +85,8 @@ def build_parser() -> CliParser:
     hu.add_argument("--skeleton", choices=("h36m", "cmu"), default="h36m")
     hu.add_argument("--bvh", type=Path, help="take the skeleton from this BVH file instead")
     hu.add_argument("--out", type=Path, required=True, help="XML file to write")
+    hu.add_argument("--jointed", action="store_true",
+                    help="the jointed tree (free root, ball joints) instead of the testbed's mocap bodies")
     return parser
 
 
@@ -225,8 +227,9 @@ def _cmd_human(args) -> None:
             print(f"{args.bvh}: bone lengths from the first frame's position channels, not the OFFSET lines")
     else:
         skeleton = h36m_skeleton(32) if args.skeleton == "h36m" else cmu_skeleton(38)
-    write_text(args.out, export_xml(build_human_spec(skeleton)))
-    print(f"wrote {args.out} ({skeleton.num_joints} joints)")
+    write_text(args.out, export_xml(build_human_spec(skeleton, kinematic=not args.jointed)))
+    kind = "a jointed tree" if args.jointed else "mocap bodies"
+    print(f"wrote {args.out} ({skeleton.num_joints} joints as {kind})")
 
 
 def _cmd_view(args) -> None:

@@ -22,8 +22,13 @@ Model layout (``prefix`` defaults to "human"):
   (Human3.6M's clavicle roots duplicate the spine-to-neck bone). Radii follow the segment the parent's name
   names (thigh 6 cm, shin 5 cm, upper arm 4 cm, forearm 3.5 cm, trunk 10 cm, head sphere 9 cm, ...; see
   :data:`SEGMENT_RADII_M`), times ``radius_scale``.
-- every body carries a small explicit mass and inertia (the human is never simulated; they only let it compile),
-  ``gravcomp`` = 1 and a large joint armature, so that physics steps between two replayed poses barely move it.
+- the human is never simulated, so by default (``kinematic=True``) every body is a **mocap body**: a child of
+  the world without joints, posed by :class:`~sim.human_replay.HumanReplay` from forward kinematics of the
+  tree. It adds no degree of freedom to the physics or to an IK over the scene (108 for Human3.6M's 32 joints
+  as a tree), collides exactly as the tree would (same geoms, same world poses), and contacts cannot push it.
+  ``kinematic=False`` builds the tree itself: a free root and a ball joint per body, each with a small
+  explicit mass and inertia, ``gravcomp`` = 1 and a large joint armature (a physics step between two replayed
+  poses barely moves it); :func:`build_human_spec` exports it for inspection or for a simulation of your own.
 
 Geom groups and collision bits (the convention every scene in this project follows):
 
@@ -70,6 +75,7 @@ __all__ = [
     "build_human_spec",
     "export_xml",
     "joint_clusters",
+    "pair_static_geoms_with_human",
     "rot_z",
     "skel_to_world",
 ]
@@ -189,48 +195,81 @@ def joint_clusters(skeleton: Skeleton) -> np.ndarray:
 # --- Building --------------------------------------------------------------------------------------
 
 
-def build_human_spec(skeleton: Skeleton, *, name_prefix: str = "human", radius_scale: float = 1.0) -> mujoco.MjSpec:
+def build_human_spec(skeleton: Skeleton, *, name_prefix: str = "human", radius_scale: float = 1.0,
+                     kinematic: bool = True) -> mujoco.MjSpec:
     """A new spec holding only the human (no floor), ready to compile or to extend with a scene.
 
     Args:
         skeleton: the kinematic tree; offsets [m].
         name_prefix: first part of every name (``<prefix>/<JointName>``).
         radius_scale: factor on every geom radius.
+        kinematic: mocap bodies (True) or the jointed tree (False); see the module's docstring.
 
     Returns:
         The spec (model name ``<prefix>_<skeleton.name>``).
     """
     spec = mujoco.MjSpec()
     spec.modelname = f"{name_prefix}_{skeleton.name}"
-    attach_human(spec, skeleton, name_prefix=name_prefix, radius_scale=radius_scale)
+    attach_human(spec, skeleton, name_prefix=name_prefix, radius_scale=radius_scale, kinematic=kinematic)
     return spec
 
 
 def attach_human(spec: mujoco.MjSpec, skeleton: Skeleton, *, name_prefix: str = "human",
-                 radius_scale: float = 1.0) -> mujoco.MjsBody:
-    """Add the human to an existing scene spec, as a top-level body tree under ``spec.worldbody``.
+                 radius_scale: float = 1.0, kinematic: bool = True) -> mujoco.MjsBody:
+    """Add the human to an existing scene spec, under ``spec.worldbody``.
 
     Args:
         spec: the scene to add into (robot, floor, ... may already be there).
         skeleton: the kinematic tree; offsets [m].
         name_prefix: first part of every name; use distinct prefixes for several humans.
         radius_scale: factor on every geom radius.
+        kinematic: one mocap body per joint (True: no degrees of freedom) or the jointed tree (False).
 
     Returns:
-        The root body (free joint). Place the human with :class:`HumanReplay`, not by moving this body.
+        The root body. Place the human with :class:`HumanReplay`, not by moving this body.
     """
     if not name_prefix or "/" in name_prefix:
         raise ValueError(f"name_prefix must be a non-empty name without '/', got {name_prefix!r}")
     if not (math.isfinite(radius_scale) and radius_scale > 0):
         raise ValueError(f"radius_scale must be a positive number, got {radius_scale}")
     limbs = skeleton.limb_of_joints()
+    rest = np.zeros_like(skeleton.offsets)  # rest-pose joint positions, world-aligned [m]
     bodies: list[mujoco.MjsBody] = []
     for j, parent in enumerate(skeleton.parents):
-        bodies.append(_add_body(spec.worldbody if parent < 0 else bodies[parent], skeleton, j, name_prefix))
+        offset = R_WORLD_FROM_SKEL @ skeleton.offsets[j]
+        rest[j] = offset if parent < 0 else rest[parent] + offset
+        if kinematic:
+            bodies.append(_add_mocap_body(spec.worldbody, skeleton, j, name_prefix, rest[j]))
+        else:
+            bodies.append(_add_body(spec.worldbody if parent < 0 else bodies[parent], skeleton, j, name_prefix))
     for bone in _bones(skeleton):
         if bone.shape != "none":
             _add_bone_geom(bodies[bone.parent], skeleton, bone, limbs[bone.parent], name_prefix, radius_scale)
     return bodies[0]
+
+
+def pair_static_geoms_with_human(spec: mujoco.MjSpec, name_prefix: str = "human") -> int:
+    """Explicit contact pairs between the kinematic human and every geom welded to the world that would touch
+    it (a robot's base link). MuJoCo never collides two bodies that both lack degrees of freedom, which a
+    mocap body and a static link are; the jointed tree did collide with them. Call it once the scene is
+    complete (it compiles the spec to find what is static); returns the number of pairs added."""
+    model = spec.compile()
+    head = f"{name_prefix}/"
+    human = [g for g in range(model.ngeom) if model.geom(g).name.startswith(head)]
+    static = [g for g in range(model.ngeom) if model.body_weldid[model.geom_bodyid[g]] == 0 and g not in human]
+    pairs = [(g, h) for g in static for h in human
+             if (model.geom_contype[g] & model.geom_conaffinity[h]) or (model.geom_contype[h] & model.geom_conaffinity[g])]
+    by_id = {geom.id: geom for geom in spec.geoms}
+    for g, h in pairs:
+        if not by_id[g].name:  # a pair refers to its geoms by name
+            by_id[g].name = f"static_geom{g}"
+        spec.add_pair(geomname1=by_id[g].name, geomname2=by_id[h].name)
+    return len(pairs)
+
+
+def _add_mocap_body(world: mujoco.MjsBody, skeleton: Skeleton, j: int, prefix: str,
+                    rest_world: np.ndarray) -> mujoco.MjsBody:
+    return world.add_body(name=f"{prefix}/{skeleton.joint_names[j]}", pos=rest_world, mocap=True)
 
 
 def _add_body(parent: mujoco.MjsBody, skeleton: Skeleton, j: int, prefix: str) -> mujoco.MjsBody:

@@ -10,7 +10,7 @@ from typing import Protocol
 import mujoco
 import numpy as np
 
-from sim.human import R_WORLD_FROM_SKEL, joint_clusters, rot_z
+from sim.human import R_WORLD_FROM_SKEL, build_human_spec, joint_clusters, rot_z
 from unimask.rotations import matrix_to_quat, slerp
 from unimask.skeleton import LIMBS, Skeleton
 
@@ -28,8 +28,11 @@ class HumanLayout:
         skeleton: the tree the human was built from.
         name_prefix: its names' prefix.
         body_ids: (J,) body id per skeleton joint.
-        qpos_adr: (J,) first qpos index of each joint (7 values for the root, 4 for a ball joint).
-        dof_ids: (D,) every dof index of the human (6 + 3 (J - 1)).
+        mocap_ids: (J,) mocap index per joint of a kinematic human (:func:`attach_human`'s default); empty
+            for the jointed tree.
+        qpos_adr: (J,) first qpos index of each joint of the jointed tree (7 values for the root, 4 for a
+            ball joint); empty for a kinematic human.
+        dof_ids: (D,) every dof index of the jointed tree (6 + 3 (J - 1)); empty for a kinematic human.
         joint_limb: (J,) limb group index (into ``LIMBS``) per joint.
         geom_limb: (ngeom,) limb group index per model geom; -1 for geoms that are not this human's.
         joint_radius: (J,) radius [m] of the thickest human geom that has the joint (or a joint always
@@ -40,6 +43,7 @@ class HumanLayout:
     skeleton: Skeleton
     name_prefix: str
     body_ids: np.ndarray
+    mocap_ids: np.ndarray
     qpos_adr: np.ndarray
     dof_ids: np.ndarray
     joint_limb: np.ndarray
@@ -51,14 +55,24 @@ class HumanLayout:
     def from_model(cls, model: mujoco.MjModel, skeleton: Skeleton, name_prefix: str = "human") -> HumanLayout:
         """Find the human named ``name_prefix`` (built by :func:`attach_human` from ``skeleton``) in ``model``."""
         body_ids = np.array([_body_id(model, f"{name_prefix}/{n}", name_prefix) for n in skeleton.joint_names])
-        joint_ids = [model.body_jntadr[b] for b in body_ids]
-        qpos_adr = np.array([model.jnt_qposadr[i] for i in joint_ids])
-        dof_ids = np.concatenate([np.arange(model.body_dofadr[b], model.body_dofadr[b] + model.body_dofnum[b])
-                                  for b in body_ids])
+        mocap_ids = model.body_mocapid[body_ids]
+        none = np.zeros(0, dtype=int)
+        if (mocap_ids >= 0).all():  # kinematic: no joints
+            mocap_ids, qpos_adr, dof_ids = mocap_ids.astype(int), none, none
+        else:
+            mocap_ids = none
+            qpos_adr = np.array([model.jnt_qposadr[model.body_jntadr[b]] for b in body_ids])
+            dof_ids = np.concatenate([np.arange(model.body_dofadr[b], model.body_dofadr[b] + model.body_dofnum[b])
+                                      for b in body_ids])
         joint_limb = np.array([LIMBS.index(limb) for limb in skeleton.limb_of_joints()])
         geom_limb, child_of_geom = _human_geoms(model, skeleton, name_prefix)
         radius = _joint_radius(model, skeleton, child_of_geom)
-        return cls(skeleton, name_prefix, body_ids, qpos_adr, dof_ids, joint_limb, geom_limb, radius)
+        return cls(skeleton, name_prefix, body_ids, mocap_ids, qpos_adr, dof_ids, joint_limb, geom_limb, radius)
+
+    @property
+    def kinematic(self) -> bool:
+        """Whether the human is mocap bodies (posed, never simulated) rather than the jointed tree."""
+        return len(self.mocap_ids) > 0
 
 
 def _body_id(model: mujoco.MjModel, name: str, prefix: str) -> int:
@@ -114,10 +128,12 @@ class MotionClip(Protocol):
 class HumanReplay:
     """Kinematic replay of a clip on the MJCF human: the human follows the data, it is never simulated.
 
-    :meth:`set_time` writes the pose at any time into ``data.qpos`` (free root + ball joints), zeroes the
-    human's ``qvel`` and runs ``mj_kinematics``; call it every control step (and again after physics steps,
-    which may nudge the human on contact). Rotations are slerped between frames, the root is interpolated
-    linearly, so any control rate works with any clip rate.
+    :meth:`set_time` poses the human at any time and runs ``mj_kinematics``; call it every control step.
+    A kinematic human (mocap bodies, :func:`attach_human`'s default) gets its bodies' world poses from
+    forward kinematics of the jointed tree, run by MuJoCo on a model of the human alone, so both kinds stand
+    in the same place; the jointed tree gets the pose in ``data.qpos`` (free root + ball joints) and its
+    ``qvel`` zeroed (call it again after physics steps, which may nudge it on contact). Rotations are slerped
+    between frames, the root is interpolated linearly, so any control rate works with any clip rate.
 
     Args:
         model: compiled model containing the human.
@@ -135,7 +151,9 @@ class HumanReplay:
         self.model, self.data, self.skeleton = model, data, skeleton
         self.layout = HumanLayout.from_model(model, skeleton, name_prefix)
         self.set_clip(clip)
-        adr = self.layout.qpos_adr
+        self._tree = _JointedTree(skeleton, name_prefix) if self.layout.kinematic else None
+        posed = self._tree.layout if self._tree else self.layout
+        adr = posed.qpos_adr
         self._root_qpos = adr[0] + np.arange(7)
         self._ball_qpos = (adr[1:, None] + np.arange(4)).reshape(-1)  # ball quaternions, joints 1..J-1
         self.place(position_world, yaw)
@@ -164,14 +182,18 @@ class HumanReplay:
         self._quat_yaw = np.array([math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)])
 
     def set_time(self, t: float) -> None:
-        """Write the pose at time ``t`` [s] (clamped to the clip) into qpos, zero the human's qvel, run kinematics."""
+        """Pose the human at time ``t`` [s] (clamped to the clip) and run kinematics (see the class docstring)."""
         quat_body, root_skel = self._sample(t)
         root_world = self.position_world + self._rot_world_from_skel @ root_skel
         root_quat = np.empty(4)
         mujoco.mju_mulQuat(root_quat, self._quat_yaw, quat_body[0])
-        self.data.qpos[self._root_qpos] = np.concatenate([root_world, root_quat])
-        self.data.qpos[self._ball_qpos] = quat_body[1:].reshape(-1)
-        self.data.qvel[self.layout.dof_ids] = 0.0
+        qpos = self.data.qpos if self._tree is None else self._tree.data.qpos
+        qpos[self._root_qpos] = np.concatenate([root_world, root_quat])
+        qpos[self._ball_qpos] = quat_body[1:].reshape(-1)
+        if self._tree is None:
+            self.data.qvel[self.layout.dof_ids] = 0.0
+        else:
+            self._tree.pose(self.data, self.layout.mocap_ids)
         mujoco.mj_kinematics(self.model, self.data)
 
     def joint_positions_world(self) -> np.ndarray:
@@ -191,6 +213,21 @@ class HumanReplay:
         quat = slerp(self._quat_body[i0], self._quat_body[i1], alpha)
         root = (1.0 - alpha) * self._root_skel[i0] + alpha * self._root_skel[i1]
         return quat, root
+
+
+class _JointedTree:
+    """The jointed human alone (no scene): MuJoCo's forward kinematics for a kinematic human's mocap bodies."""
+
+    def __init__(self, skeleton: Skeleton, name_prefix: str) -> None:
+        self.model = build_human_spec(skeleton, name_prefix=name_prefix, kinematic=False).compile()
+        self.data = mujoco.MjData(self.model)
+        self.layout = HumanLayout.from_model(self.model, skeleton, name_prefix)
+
+    def pose(self, scene: mujoco.MjData, mocap_ids: np.ndarray) -> None:
+        """Forward kinematics of the tree's qpos, written to the scene's mocap bodies."""
+        mujoco.mj_kinematics(self.model, self.data)
+        scene.mocap_pos[mocap_ids] = self.data.xpos[self.layout.body_ids]
+        scene.mocap_quat[mocap_ids] = self.data.xquat[self.layout.body_ids]
 
 
 def _replay_tracks(skeleton: Skeleton, clip: MotionClip) -> tuple[np.ndarray, np.ndarray]:

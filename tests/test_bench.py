@@ -2,6 +2,7 @@
 
 import json
 
+import mujoco
 import pytest
 
 from sim.bench import STAGES, bench_task
@@ -33,7 +34,9 @@ def test_sim_cli_errors_and_human_export(tmp_path, capsys):
     assert exit_info.value.code == 2
     out = tmp_path / "human.xml"
     assert main(["human", "--out", str(out)]) == 0
-    assert "<mujoco" in out.read_text()
+    assert mujoco.MjModel.from_xml_path(str(out)).nq == 0  # the testbed's human: mocap bodies
+    assert main(["human", "--jointed", "--out", str(out)]) == 0
+    assert mujoco.MjModel.from_xml_path(str(out)).nq == 7 + 4 * 31  # free root + 31 ball joints
     assert main(["bench", "--predictor", "clairvoyant", "--steps", "1"]) == 2
     assert "unknown predictor 'clairvoyant'" in capsys.readouterr().err
 

@@ -21,6 +21,7 @@ from sim.human import (
     attach_human,
     build_human_spec,
     export_xml,
+    pair_static_geoms_with_human,
     skel_to_world,
 )
 from sim.human_replay import HumanLayout, HumanReplay, human_contacts
@@ -46,8 +47,11 @@ def handover() -> Clip:
     return reach_handover(reach_start=0.5, reach_duration=0.6, hold=0.4, retract_duration=0.6, fps=25.0, seed=1)
 
 
-def _model(skeleton: Skeleton) -> tuple[mujoco.MjModel, mujoco.MjData]:
-    model = build_human_spec(skeleton).compile()
+KINDS = pytest.mark.parametrize("kinematic", [True, False], ids=["mocap", "jointed"])
+
+
+def _model(skeleton: Skeleton, kinematic: bool = True) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    model = build_human_spec(skeleton, kinematic=kinematic).compile()
     return model, mujoco.MjData(model)
 
 
@@ -58,19 +62,23 @@ def _fk_world(skeleton: Skeleton, local_rot: np.ndarray, root_pos: np.ndarray) -
 # --- building ------------------------------------------------------------------------------------
 
 
+@KINDS
 @pytest.mark.parametrize("skeleton", [h36m_skeleton(32), cmu_skeleton(38)], ids=["h36m", "cmu"])
-def test_compiles_and_xml_round_trips(skeleton: Skeleton) -> None:
-    spec = build_human_spec(skeleton)
+def test_compiles_and_xml_round_trips(skeleton: Skeleton, kinematic: bool) -> None:
+    spec = build_human_spec(skeleton, kinematic=kinematic)
     model = spec.compile()
     assert model.nbody == skeleton.num_joints + 1
-    assert model.nq == 7 + 4 * (skeleton.num_joints - 1) and model.nv == 6 + 3 * (skeleton.num_joints - 1)
+    if kinematic:  # mocap bodies: nothing for the physics to integrate
+        assert (model.nq, model.nv, model.nmocap) == (0, 0, skeleton.num_joints)
+    else:
+        assert model.nq == 7 + 4 * (skeleton.num_joints - 1) and model.nv == 6 + 3 * (skeleton.num_joints - 1)
     for name in skeleton.joint_names:
         assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"human/{name}") >= 0
     reloaded = mujoco.MjModel.from_xml_string(export_xml(spec))
     assert (reloaded.nbody, reloaded.ngeom, reloaded.nq) == (model.nbody, model.ngeom, model.nq)
     np.testing.assert_allclose(reloaded.geom_size, model.geom_size, atol=1e-6)
-    np.testing.assert_allclose(reloaded.body_pos, model.body_pos, atol=1e-6)
-    np.testing.assert_allclose(reloaded.body_mass, model.body_mass)
+    np.testing.assert_allclose(reloaded.body_pos, model.body_pos, atol=1e-5)  # the XML keeps 6 digits
+    np.testing.assert_allclose(reloaded.body_mass, model.body_mass, rtol=1e-4)
 
 
 def test_bvh_skeleton_compiles(bvh: BVHMotion) -> None:
@@ -80,9 +88,10 @@ def test_bvh_skeleton_compiles(bvh: BVHMotion) -> None:
     assert mujoco.MjModel.from_xml_string(export_xml(spec)).ngeom == model.ngeom
 
 
-def test_rest_pose_bodies_are_world_aligned_offsets() -> None:
+@KINDS
+def test_rest_pose_bodies_are_world_aligned_offsets(kinematic: bool) -> None:
     skeleton = h36m_skeleton(32)
-    model, data = _model(skeleton)
+    model, data = _model(skeleton, kinematic)
     mujoco.mj_kinematics(model, data)  # qpos0: every joint at identity, root at its rest offset
     layout = HumanLayout.from_model(model, skeleton)
     rest = fk(skeleton, np.broadcast_to(np.eye(3), (skeleton.num_joints, 3, 3)))
@@ -122,29 +131,80 @@ def test_radius_scale_and_bad_arguments() -> None:
         build_human_spec(skeleton, name_prefix="a/b")
 
 
-def test_attach_into_scene_and_contacts_only_with_robot() -> None:
+def _probe_scene(clip: Clip, probe_joints: list[str], t: float, kinematic: bool) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """Floor, the human posed at ``t`` and one robot link (a sphere on a slide joint, as a robot's links
+    move) at each named joint. A geom welded to the world never collides with a mocap body, so a robot
+    link must hang from a joint to touch the kinematic human, as every robot's links do."""
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3.0, 3.0, 0.1])
+    frame = min(int(round(t * clip.fps)), clip.num_frames - 1)
+    for name in probe_joints:
+        link = spec.worldbody.add_body(name=f"link_{name}", pos=skel_to_world(clip.positions()[frame, clip.skeleton.index(name)]))
+        link.add_joint(name=f"slide_{name}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0.0, 0.0, 1.0])
+        link.add_geom(name=f"robot_{name}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.02, 0, 0],
+                      contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY)
+    attach_human(spec, clip.skeleton, kinematic=kinematic)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    HumanReplay(model, data, clip.skeleton, clip).set_time(t)
+    mujoco.mj_forward(model, data)
+    return model, data
+
+
+@KINDS
+def test_a_static_link_touches_the_human_as_before(kinematic: bool) -> None:
+    """A link welded to the world (a robot's base) and a mocap body never collide in MuJoCo: the explicit
+    pairs of pair_static_geoms_with_human restore the contacts the jointed tree had."""
     clip = idle(duration=0.2, seed=0)
     spec = mujoco.MjSpec()
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3.0, 3.0, 0.1])
     fingertip_world = skel_to_world(clip.positions()[0, clip.skeleton.index("R_Wrist_End")])
-    spec.worldbody.add_geom(name="robot_link", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.02, 0, 0],
-                            pos=fingertip_world, contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY)
-    attach_human(spec, clip.skeleton)
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.02, 0, 0], pos=fingertip_world,
+                            contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY)  # unnamed, as in many MJCF files
+    attach_human(spec, clip.skeleton, kinematic=kinematic)
+    human_geoms = sum(1 for g in spec.geoms if g.name.startswith("human/"))
+    assert pair_static_geoms_with_human(spec) == human_geoms  # every human geom with the link, not the floor
     model = spec.compile()
     data = mujoco.MjData(model)
     HumanReplay(model, data, clip.skeleton, clip).set_time(0.0)
     mujoco.mj_forward(model, data)
     contacts = human_contacts(model, data)
+    assert ("human/right_arm/R_Wrist_End", "static_geom1") in contacts
+    assert {other for _, other in contacts} == {"static_geom1"}  # no floor
+
+
+@KINDS
+def test_attach_into_scene_and_contacts_only_with_robot(kinematic: bool) -> None:
+    clip = idle(duration=0.2, seed=0)
+    model, data = _probe_scene(clip, ["R_Wrist_End"], 0.0, kinematic)
+    contacts = [(human, other.replace("robot_R_Wrist_End", "robot_link")) for human, other in human_contacts(model, data)]
     assert ("human/right_arm/R_Wrist_End", "robot_link") in contacts  # the hand capsule
     assert {other for _, other in contacts} == {"robot_link"}  # no floor, no self contacts
     assert all(name.startswith("human/right_arm/") for name, _ in contacts)
 
 
+def test_kinematic_human_reports_the_contacts_of_the_jointed_one(handover: Clip) -> None:
+    """Same geoms in the same places, the same contacts with the same depths, through a moving reach."""
+    probes = ["R_Wrist_End", "RightForeArm", "Head", "LeftLeg", "Spine1"]
+    for t in np.linspace(0.0, handover.duration, 7):
+        got, want = (_probe_scene(handover, probes, float(t), kinematic) for kinematic in (True, False))
+        human = [g for g in range(got[0].ngeom) if got[0].geom(g).name.startswith("human/")]
+        names = [got[0].geom(g).name for g in human]
+        assert names == [want[0].geom(g).name for g in human]
+        np.testing.assert_allclose(got[1].geom_xpos[human], want[1].geom_xpos[human], atol=1e-12)
+        np.testing.assert_allclose(got[1].geom_xmat[human], want[1].geom_xmat[human], atol=1e-12)
+        contacts = human_contacts(*got)
+        assert contacts == human_contacts(*want) and len(contacts) >= len(probes)
+        np.testing.assert_allclose(sorted(got[1].contact.dist[: got[1].ncon]),
+                                   sorted(want[1].contact.dist[: want[1].ncon]), atol=1e-12)
+
+
 # --- replay --------------------------------------------------------------------------------------
 
 
-def test_replay_equals_fk_every_frame(handover: Clip) -> None:
-    model, data = _model(handover.skeleton)
+@KINDS
+def test_replay_equals_fk_every_frame(handover: Clip, kinematic: bool) -> None:
+    model, data = _model(handover.skeleton, kinematic)
     replay = HumanReplay(model, data, handover.skeleton, handover, position_world=PLACE[0], yaw=PLACE[1])
     expected = _fk_world(handover.skeleton, handover.local_rot, handover.root_pos)  # (T, J, 3)
     for k, t in enumerate(handover.times()):
@@ -168,10 +228,11 @@ def test_replay_at_50hz_control_of_25hz_clip(handover: Clip) -> None:
             assert np.abs(got - mean).max() < 0.01
 
 
+@KINDS
 @pytest.mark.parametrize("fps", [25.0, 30.0, 50.0, 120.0])
-def test_replay_any_clip_rate(fps: float) -> None:
+def test_replay_any_clip_rate(fps: float, kinematic: bool) -> None:
     clip = idle(duration=0.5, fps=fps, seed=2)
-    model, data = _model(clip.skeleton)
+    model, data = _model(clip.skeleton, kinematic)
     replay = HumanReplay(model, data, clip.skeleton, clip, position_world=PLACE[0], yaw=PLACE[1])
     assert replay.duration == pytest.approx(clip.duration)
     expected = _fk_world(clip.skeleton, clip.local_rot, clip.root_pos)
@@ -197,7 +258,7 @@ def test_bvh_clip_replays_at_120hz(bvh: BVHMotion) -> None:
 
 def test_set_time_zeroes_human_qvel_and_placement_maps_frames() -> None:
     clip = idle(duration=0.3, seed=0)
-    model, data = _model(clip.skeleton)
+    model, data = _model(clip.skeleton, kinematic=False)  # only the jointed tree has a qvel
     data.qvel[:] = 1.0
     replay = HumanReplay(model, data, clip.skeleton, clip)
     replay.set_time(0.1)

@@ -14,7 +14,7 @@ import threadpoolctl
 import torch
 
 from sim.assets import RobotAdapter, load_scene_spec
-from sim.human import attach_human
+from sim.human import attach_human, pair_static_geoms_with_human
 from sim.human_replay import HumanReplay, MotionClip
 from unimask.skeleton import Skeleton
 
@@ -63,6 +63,7 @@ def build_scene(robot: str | RobotAdapter | mujoco.MjSpec, skeleton: Skeleton, c
     attach_human(spec, skeleton)
     if extend is not None:
         extend(spec)
+    pair_static_geoms_with_human(spec)
     model = spec.compile()
     data = mujoco.MjData(model)
     x, y = human_position
