@@ -42,6 +42,9 @@ def build_parser() -> CliParser:
     sw.add_argument("--backend", choices=("process", "ray"), default="process",
                     help="run cells in local processes or as Ray tasks (pip install 'unimask-sim[ray]')")
     sw.add_argument("--data-root", type=Path)
+    sw.add_argument("--batch", type=int_option(1, 256), default=1,
+                    help="seeds of a grid point stepped together in one process, with one batched predictor call "
+                         "per control step (default 1: each episode exactly as `unimask-sim run` runs it)")
     sw.add_argument("--seeds", type=int_option(1, 10000), help="episodes per grid point (default: the scenario's sweep.seeds)")
     sw.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     co = sub.add_parser("compare", help="paired-by-seed differences of every predictor in a sweep against a baseline "
@@ -145,7 +148,7 @@ def _cmd_sweep(args) -> None:
     ran: list[str] = []
     start = time.perf_counter()
     summary = run_sweep(data, str(args.scenario), out, workers=args.workers, backend=args.backend,
-                        data_root=args.data_root, on_cell=ran.append)
+                        data_root=args.data_root, on_cell=ran.append, batch=args.batch)
     seconds = time.perf_counter() - start
     if summary:
         print(summary_markdown(summary, scenario.scenario.task, list(scenario.sweep.grid)))

@@ -10,7 +10,7 @@ from typing import Protocol
 import mujoco
 import numpy as np
 
-from sim.human import R_WORLD_FROM_SKEL, build_human_spec, joint_clusters, rot_z
+from sim.human import HUMAN_GEOM_GROUP, R_WORLD_FROM_SKEL, build_human_spec, joint_clusters, rot_z
 from unimask.rotations import matrix_to_quat, slerp
 from unimask.skeleton import LIMBS, Skeleton
 
@@ -274,9 +274,12 @@ def human_contacts(model: mujoco.MjModel, data: mujoco.MjData, *, name_prefix: s
         One ``(human_geom_name, other_geom_name)`` per active contact (unnamed geoms appear as ``geom<id>``).
     """
     head = f"{name_prefix}/"
+    geom1, geom2 = data.contact.geom1, data.contact.geom2
+    # only contacts with a geom of the human's group can be the human's (attach_human puts every one there)
+    candidate = (model.geom_group[geom1] == HUMAN_GEOM_GROUP) | (model.geom_group[geom2] == HUMAN_GEOM_GROUP)
     pairs = []
-    for contact in data.contact[: data.ncon]:
-        names = [model.geom(int(g)).name or f"geom{int(g)}" for g in (contact.geom1, contact.geom2)]
+    for g1, g2 in zip(geom1[candidate], geom2[candidate]):
+        names = [model.geom(int(g)).name or f"geom{int(g)}" for g in (g1, g2)]
         human = [name.startswith(head) for name in names]
         if human[0] != human[1]:
             pairs.append((names[0], names[1]) if human[0] else (names[1], names[0]))

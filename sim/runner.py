@@ -12,6 +12,7 @@ comparisons: :mod:`sim.sweep_report`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +23,9 @@ from sim.occlusion import limb_groups
 from sim.plots import plot_run
 from sim.report import VideoWriter, versions, write_csv, write_json, write_text
 from sim.scenario import Scenario, build_task, scenario_toml
+from sim.tasks.perceiver import perceive_together
 
-__all__ = ["run_scenario", "summary_table"]
+__all__ = ["run_episodes", "run_scenario", "run_scenarios", "summary_table"]
 
 _HORIZON_COLUMN_MS = 400  # the per-step forecast error column of steps.csv
 
@@ -35,40 +37,79 @@ def run_scenario(scenario: Scenario, seed: int, out_dir: str | Path, *, video: b
 
     out_dir = Path(out_dir)
     task = build_task(scenario, seed, data_root)
-    write_text(out_dir / "scenario.toml", scenario_toml(scenario, seed, "this episode's scenario, every default "
-                                                        "explicit: unimask-sim run scenario.toml repeats it"))
-    total = task.steps_total
+    _write_scenario(out_dir, scenario, seed)
     cameras = task.perceiver.cameras.cameras if task.perceiver.cameras is not None else ()
     writer = VideoWriter(out_dir / "video.mp4", task.model, fps=task.control_hz, views=cameras) if video else None
-    records, plan_ms, predictor_ms = [], [], []
-    bar = tqdm(total=total, desc=f"{scenario.name} seed {seed}", unit="step", disable=not progress, leave=False)
+    bar = tqdm(total=task.steps_total, desc=f"{scenario.name} seed {seed}", unit="step", disable=not progress,
+               leave=False)
+
+    def show(_: int, record) -> None:
+        if writer is not None:
+            p = record.percept
+            writer.add_frame(task.data, p.now, forecast_shown(task, p), truth=p.truth, seen_by=p.seen_by,
+                             caption=_caption(task, record))
+        bar.update(1)
+
     try:
-        while not task.done:
-            record = task.step()
-            records.append(record)
-            plan_ms.append(record.plan_ms)
-            predictor_ms.append(record.percept.predictor_ms)
-            if writer is not None:
-                p = record.percept
-                writer.add_frame(task.data, p.now, forecast_shown(task, p), truth=p.truth, seen_by=p.seen_by,
-                                 caption=_caption(task, record))
-            bar.update(1)
+        (records,) = run_episodes([task], on_step=show)
     except BaseException:
         if writer is not None:
             writer.discard()  # no half-written temporary video left behind
         raise
     bar.close()
+    return _write_run(out_dir, scenario, seed, task, records, writer)
+
+
+def run_scenarios(scenario: Scenario, seeds: list[int], out_dirs: list[str | Path], *,
+                  data_root: str | Path | None = None) -> list[dict]:
+    """Episodes of ``scenario`` for several seeds stepped together, with one batched predictor call per control
+    step (:func:`run_episodes`); each writes what :func:`run_scenario` writes (no video) into its folder."""
+    tasks = [build_task(scenario, seed, data_root) for seed in seeds]
+    for out_dir, seed in zip(out_dirs, seeds):
+        _write_scenario(Path(out_dir), scenario, seed)
+    return [_write_run(Path(out_dir), scenario, seed, task, records, None)
+            for out_dir, seed, task, records in zip(out_dirs, seeds, tasks, run_episodes(tasks))]
+
+
+def run_episodes(tasks: list, on_step: Callable[[int, Any], None] | None = None) -> list[list]:
+    """Step every task until it is done; returns each task's step records.
+
+    The tasks perceive together (:func:`~sim.tasks.perceiver.perceive_together`: one batched predictor call
+    when their predictors are one checkpoint or baseline), then each plans and steps its physics alone. One
+    task is exactly ``task.step()`` repeated; several give each task's episode up to the batched arithmetic's
+    rounding (about 1e-6 m in a prediction), which a closed loop can amplify. ``on_step(i, record)`` is
+    called after each step of task ``i``.
+    """
+    records: list[list] = [[] for _ in tasks]
+    while live := [i for i, task in enumerate(tasks) if not task.done]:
+        for i, percept in zip(live, perceive_together([tasks[i] for i in live])):
+            record = tasks[i].step(percept)
+            records[i].append(record)
+            if on_step is not None:
+                on_step(i, record)
+    return records
+
+
+def _write_scenario(out_dir: Path, scenario: Scenario, seed: int) -> None:
+    write_text(out_dir / "scenario.toml", scenario_toml(scenario, seed, "this episode's scenario, every default "
+                                                        "explicit: unimask-sim run scenario.toml repeats it"))
+
+
+def _write_run(out_dir: Path, scenario: Scenario, seed: int, task, records: list, writer) -> dict:
+    """An episode's outputs, ``metrics.json`` last (atomically: the completion marker of a sweep cell)."""
     metrics = {"scenario": scenario.name, "task": scenario.scenario.task, "seed": seed,
                "predictor": scenario.predictor.name, "versions": versions(), **task.metrics()}
     rows = _step_rows(task, records)
     (out_dir / "metrics.json").unlink(missing_ok=True)  # an earlier run's marker must not vouch for these files
     write_csv(out_dir / "steps.csv", rows)
+    plan_ms = [r.plan_ms for r in records]
+    predictor_ms = [r.percept.predictor_ms for r in records]
     write_json(out_dir / "timing.json", _timing(plan_ms, predictor_ms, task.control_hz))
     plot_run(out_dir, rows, metrics)
     if writer is not None:
         writer.close()
     write_run_report(out_dir, metrics)
-    write_json(out_dir / "metrics.json", metrics)  # last: the completion marker of a sweep cell
+    write_json(out_dir / "metrics.json", metrics)
     return metrics
 
 

@@ -99,11 +99,20 @@ class SafetyMonitor:
         self.distance = np.inf
 
     def geom_distances(self) -> np.ndarray:
-        """(robot geoms,) distance of each robot geom to the nearest human geom [m] (at most ``horizon_m``)."""
-        out = np.full(len(self.robot_geoms), self.horizon_m)
-        for i, g in enumerate(self.robot_geoms):
-            for h in self.human_geoms:
-                d = mujoco.mj_geomDistance(self.model, self.data, int(g), int(h), self.horizon_m, self._fromto)
+        """(robot geoms,) distance of each robot geom to the nearest human geom [m] (at most ``horizon_m``).
+
+        Exact: the pairs are visited nearest bounding spheres first, and a pair is left out only once its
+        bounding spheres lie farther apart than the nearest distance already found, so it cannot be nearer."""
+        robot, human = self.robot_geoms, self.human_geoms
+        rbound = self.model.geom_rbound
+        centres = np.linalg.norm(self.data.geom_xpos[robot][:, None] - self.data.geom_xpos[human][None], axis=-1)
+        lower = centres - rbound[robot][:, None] - rbound[human][None]  # (robot, human) bound on each distance
+        out = np.full(len(robot), self.horizon_m)
+        for i, g in enumerate(robot):
+            for k in np.argsort(lower[i], kind="stable"):
+                if lower[i, k] >= out[i]:
+                    break
+                d = mujoco.mj_geomDistance(self.model, self.data, int(g), int(human[k]), self.horizon_m, self._fromto)
                 out[i] = min(out[i], d)
         return out
 

@@ -1,7 +1,8 @@
 """Sweeps of a scenario: ``unimask-sim sweep``.
 
 A sweep runs each (grid point, seed) cell as an independent run (:func:`sim.runner.run_scenario`) in
-``DIR/cells/<cell>/``, in parallel processes (or on Ray), skips cells whose ``metrics.json`` exists and
+``DIR/cells/<cell>/``, in parallel processes (or on Ray; ``batch`` steps several seeds of a grid point
+together, :func:`sim.runner.run_scenarios`), skips cells whose ``metrics.json`` exists and
 reads back as a JSON table (so a killed sweep resumes; a corrupt one is reported by path and run again), then
 aggregates ``DIR/episodes.csv``, ``DIR/summary.csv`` and ``DIR/sweep.png`` (:mod:`sim.sweep_report`).
 """
@@ -14,42 +15,68 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
-from sim.runner import run_scenario
+from sim.runner import run_scenario, run_scenarios
 from sim.scenario import parse_scenario, scenario_toml, sweep_cells
 from sim.sweep_report import aggregate_sweep, cell_name, read_cell
 
 __all__ = ["run_sweep", "check_resumable"]
 
 
-def _run_cell(data: dict, source: str, overrides: dict, seed: int, out_dir: str, data_root: str | None) -> dict:
+def _run_cells(data: dict, source: str, overrides: dict, seeds: list[int], out_dirs: list[str],
+               data_root: str | None) -> list[dict]:
+    """One job: the cells of one grid point for ``seeds``, one episode alone or several stepped together."""
     import torch
 
     torch.set_num_threads(1)  # one process per core
     scenario, _ = parse_scenario(data, source, overrides)
-    return run_scenario(scenario, seed, out_dir, data_root=data_root, progress=False)
+    if len(seeds) == 1:
+        return [run_scenario(scenario, seeds[0], out_dirs[0], data_root=data_root, progress=False)]
+    return run_scenarios(scenario, seeds, out_dirs, data_root=data_root)
+
+
+def _jobs(data: dict, source: str, todo: list[tuple[dict, int]], out_dir: Path, batch: int,
+          data_root: str | None) -> list[tuple]:
+    """The cells still to run as jobs: up to ``batch`` seeds of one grid point each (they share a predictor)."""
+    points: dict[str, tuple[dict, list[int]]] = {}
+    for overrides, seed in todo:
+        points.setdefault(repr(sorted(overrides.items())), (overrides, []))[1].append(seed)
+    jobs = []
+    for overrides, seeds in points.values():
+        for k in range(0, len(seeds), batch):
+            chunk = seeds[k:k + batch]
+            jobs.append((data, source, overrides, chunk, [str(out_dir / "cells" / cell_name(overrides, s)) for s in chunk],
+                         data_root))
+    return jobs
 
 
 def run_sweep(data: dict, source: str, out_dir: str | Path, *, workers: int = 1, backend: str = "process",
-              data_root: str | Path | None = None, on_cell: Callable[[str], None] | None = None) -> list[dict]:
-    """Run every cell not yet finished, then aggregate; returns the summary rows."""
+              data_root: str | Path | None = None, on_cell: Callable[[str], None] | None = None,
+              batch: int = 1) -> list[dict]:
+    """Run every cell not yet finished, then aggregate; returns the summary rows.
+
+    ``batch`` > 1 steps up to that many seeds of a grid point together in one process, with one batched
+    predictor call per control step (:func:`sim.runner.run_scenarios`): faster where the predictor is a
+    checkpoint, and each episode equals its single run only up to the batched arithmetic's rounding."""
     from tqdm import tqdm
 
+    if batch < 1:
+        raise ValueError(f"batch must be >= 1, got {batch}")
     scenario, _ = parse_scenario(data, source)
     cells = sweep_cells(scenario)
     out_dir = Path(out_dir)
     todo = check_resumable(data, source, out_dir)
     root = None if data_root is None else str(data_root)
-    jobs = [(data, source, o, s, str(out_dir / "cells" / cell_name(o, s)), root) for o, s in todo]
+    jobs = _jobs(data, source, todo, out_dir, batch, root)
     bar = tqdm(total=len(cells), initial=len(cells) - len(todo), desc=f"sweep {scenario.name}", unit="cell")
     if backend == "ray":
         _run_ray(jobs, workers, bar, on_cell)
     elif workers <= 1:
         for job in jobs:
-            _run_cell(*job)
+            _run_cells(*job)
             _done(bar, on_cell, job)
     else:
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_run_cell, *job): job for job in jobs}
+            futures = {pool.submit(_run_cells, *job): job for job in jobs}
             for future in as_completed(futures):
                 future.result()
                 _done(bar, on_cell, futures[future])
@@ -109,9 +136,10 @@ def _first_difference(expected: dict, found: dict, prefix: str = "") -> str:
 
 
 def _done(bar, on_cell, job) -> None:
-    bar.update(1)
+    bar.update(len(job[4]))
     if on_cell is not None:
-        on_cell(job[4])
+        for cell in job[4]:
+            on_cell(cell)
 
 
 def _run_ray(jobs: list[tuple], workers: int, bar, on_cell) -> None:
@@ -125,7 +153,7 @@ def _run_ray(jobs: list[tuple], workers: int, bar, on_cell) -> None:
     elif started:  # a local Ray instance with --workers CPUs
         ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
     try:
-        remote = ray.remote(num_cpus=1)(_run_cell)
+        remote = ray.remote(num_cpus=1)(_run_cells)
         pending = {remote.remote(*job): job for job in jobs}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)

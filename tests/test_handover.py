@@ -130,6 +130,25 @@ def test_safety_metrics_see_every_robot_geom_not_only_the_gripper():
     assert far.metrics()["ssm_violation_s"] == 0 and far.metrics()["min_robot_human_distance_m"] > 1.0
 
 
+def test_separation_equals_every_pair_measured():
+    """The monitor skips pairs whose bounding spheres are farther apart than the nearest distance found: its
+    distances equal those of every robot-human geom pair measured, far away and in contact alike."""
+    task = _task(HandoverConfig(ik_human_clearance_m=0.0), position=(0.45, 0.0))
+    task.perceive()
+    chest = task.data.xpos[task.replay.layout.body_ids[task.skeleton.index("Spine1")]].copy()
+    monitor, seen = task.safety, []
+    for _ in range(40):
+        every_pair = [min(monitor.horizon_m, *(mujoco.mj_geomDistance(task.model, task.data, int(g), int(h),
+                                                                      monitor.horizon_m, None)
+                                               for h in monitor.human_geoms)) for g in monitor.robot_geoms]
+        np.testing.assert_array_equal(monitor.geom_distances(), every_pair)
+        seen.append(min(every_pair))
+        task.act(task.arm.solve(chest).ctrl)
+        if task.done:
+            break
+    assert max(seen) > 0.2 and min(seen) < 0.01  # from apart to touching
+
+
 def test_opening_the_gripper_after_release_is_a_drop():
     task = _task()
     while task.human_holds and not task.done:

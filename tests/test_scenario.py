@@ -161,6 +161,37 @@ def test_sweep_in_parallel_processes_matches_serial(tmp_path):
     assert serial == parallel
 
 
+def test_batched_sweep_calls_the_model_once_per_step_and_equals_single_runs(tmp_path, monkeypatch):
+    """--batch 3: three seeds stepped together, one batched model call per control step; every episode's
+    metrics those of its single run up to the batched arithmetic's rounding."""
+    from sim.tasks.perceiver import StreamingPredictor
+
+    scenario = {"scenario": {"name": "b", "task": "teleop"}, "perception": {"line_of_sight": False},
+                "predictor": {"name": "h36m-world-fast"}, "teleop": {"duration_s": 0.6},
+                "motion": {"name": "walk", "duration_s": 2.0}, "sweep": {"seeds": 3}}
+    single = run_sweep(scenario, "b.toml", tmp_path / "single", workers=1)
+    batch_sizes = []
+    predict_many = StreamingPredictor.predict_many
+
+    def counted(streams):
+        batch_sizes.append(len(streams))
+        return predict_many(streams)
+
+    monkeypatch.setattr(StreamingPredictor, "predict_many", staticmethod(counted))
+    batched = run_sweep(scenario, "b.toml", tmp_path / "batched", workers=1, batch=3)
+    assert batch_sizes and set(batch_sizes) == {3}  # every step: one call for the three episodes
+    assert len(batch_sizes) == 15  # 0.6 s at 25 Hz
+    for seed in range(3):
+        got, want = (json.loads((tmp_path / run / "cells" / cell_name({}, seed) / "metrics.json").read_text())
+                     for run in ("batched", "single"))
+        assert got.keys() == want.keys()
+        for key in ("tracking_error_mean_m", "reconstruction_mm"):
+            assert got[key] == pytest.approx(want[key], rel=1e-4, abs=1e-6)
+    assert [r["n"] for r in batched] == [r["n"] for r in single] == [3]
+    with pytest.raises(ValueError, match="batch must be >= 1"):
+        run_sweep(scenario, "b.toml", tmp_path / "bad", batch=0)
+
+
 def test_ray_backend(tmp_path):
     pytest.importorskip("ray", reason="Ray is optional: pip install 'unimask-sim[ray]'")
     scenario = {"scenario": {"name": "r", "task": "teleop"}, "perception": {"line_of_sight": False},

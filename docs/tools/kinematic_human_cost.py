@@ -25,7 +25,7 @@ from unimask.data.synthetic import reach_handover
 def scene(kinematic: bool) -> mujoco.MjModel:
     clip = reach_handover(duration=13.5, seed=0)
     spec = load_scene_spec(PANDA)
-    attach_human(spec, clip.skeleton)
+    attach_human(spec, clip.skeleton, kinematic=False)  # the jointed tree, as the testbed had it then
     add_handover_object(spec, "cylinder", 0.025, 0.16, 0.7)
     if kinematic:
         for joint in list(spec.joints):

@@ -356,9 +356,10 @@ class HandoverTask:
         self._apply_rules(self.step_index * self.dt + self.dt)
         self.step_index += 1
 
-    def step(self) -> HandoverStep:
-        """One control step with the scenario's policy (the built-in :class:`HandoverPolicy` by default)."""
-        percept = self.perceive()
+    def step(self, percept: Percept | None = None) -> HandoverStep:
+        """One control step with the scenario's policy (the built-in :class:`HandoverPolicy` by default), on
+        ``percept`` when it was already perceived (:func:`sim.tasks.perceiver.perceive_together`)."""
+        percept = self.perceive() if percept is None else percept
         start = time.perf_counter()
         ee = self.data.site(self.robot.ee_site).xpos.copy()
         target, quat, gripper = check_command(self.policy, self.policy(percept, ee))

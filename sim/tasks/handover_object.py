@@ -67,12 +67,8 @@ class Fingers:
 
     def on_object(self, data: mujoco.MjData) -> int:
         """How many fingers (bodies, not geoms) touch the object."""
-        touching = set()
-        for contact in data.contact[: data.ncon]:
-            for geom, other in ((contact.geom1, contact.geom2), (contact.geom2, contact.geom1)):
-                if other == self.object_geom and int(geom) in self.finger_of_geom:
-                    touching.add(self.finger_of_geom[int(geom)])
-        return len(touching)
+        return len({self.finger_of_geom[g] for g in contact_partners(data, self.object_geom)
+                    if g in self.finger_of_geom})
 
     def gap(self, data: mujoco.MjData) -> float:
         """The gripper's opening: the nearest distance between two fingers' geoms [m] (negative when they
@@ -80,10 +76,15 @@ class Fingers:
         return min(mujoco.mj_geomDistance(self.model, data, a, b, FINGER_GAP_LIMIT_M, None) for a, b in self.pairs)
 
 
+def contact_partners(data: mujoco.MjData, geom: int) -> list[int]:
+    """The geoms in contact with ``geom`` now (one entry per contact), read from the contact arrays at once."""
+    geom1, geom2 = data.contact.geom1, data.contact.geom2
+    return [*map(int, geom2[geom1 == geom]), *map(int, geom1[geom2 == geom])]
+
+
 def object_touches(data: mujoco.MjData, object_geom: int, geoms: set[int]) -> bool:
     """Whether the object is in contact with any of ``geoms``."""
-    return any({int(c.geom1), int(c.geom2)} & geoms and object_geom in (c.geom1, c.geom2)
-               for c in data.contact[: data.ncon])
+    return any(g in geoms for g in contact_partners(data, object_geom))
 
 
 def robot_human_contacts(model: mujoco.MjModel, data: mujoco.MjData) -> list[tuple[str, str]]:

@@ -305,9 +305,10 @@ class TeleopTask:
     def status(self, record: TeleopStep) -> str:
         return f"tracking error {100 * record.error_m:.1f} cm"
 
-    def step(self) -> TeleopStep:
-        """One control step with the built-in retargeting."""
-        percept = self.perceive()
+    def step(self, percept: Percept | None = None) -> TeleopStep:
+        """One control step with the built-in retargeting, on ``percept`` when it was already perceived
+        (:func:`sim.tasks.perceiver.perceive_together`)."""
+        percept = self.perceive() if percept is None else percept
         if percept.obs_time < 0.0:
             # The link has delivered nothing yet: the avatar holds its rest pose (retargeting the empty pose,
             # every keypoint at one point, drove it against its joint limits).
