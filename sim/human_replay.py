@@ -152,7 +152,7 @@ class HumanReplay:
         self.layout = HumanLayout.from_model(model, skeleton, name_prefix)
         self.set_clip(clip)
         self._tree = _JointedTree(skeleton, name_prefix) if self.layout.kinematic else None
-        posed = self._tree.layout if self._tree else self.layout
+        posed = self.layout if self._tree is None else self._tree.layout
         adr = posed.qpos_adr
         self._root_qpos = adr[0] + np.arange(7)
         self._ball_qpos = (adr[1:, None] + np.arange(4)).reshape(-1)  # ball quaternions, joints 1..J-1
