@@ -226,7 +226,10 @@ def attach_human(spec: mujoco.MjSpec, skeleton: Skeleton, *, name_prefix: str = 
         kinematic: one mocap body per joint (True: no degrees of freedom) or the jointed tree (False).
 
     Returns:
-        The root body. Place the human with :class:`HumanReplay`, not by moving this body.
+        The root body. Place the human with :class:`HumanReplay`, not by moving this body. A kinematic
+        human touches moving bodies only (MuJoCo never collides two bodies without degrees of freedom):
+        once the scene is complete, :func:`pair_static_geoms_with_human` gives geoms welded to the world
+        their contacts with it (the testbed's scenes do this).
     """
     if not name_prefix or "/" in name_prefix:
         raise ValueError(f"name_prefix must be a non-empty name without '/', got {name_prefix!r}")
