@@ -39,7 +39,7 @@ def register_envs() -> None:
     for env_id, kind, steps in (("unimask_sim/Handover-v0", "Handover", 325), ("unimask_sim/Teleop-v0", "Teleop", 250)):
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=f"sim.envs:{kind}Env", max_episode_steps=steps,
-                         vector_entry_point=f"sim.vector:{kind}VectorEnv")
+                         vector_entry_point=f"sim.vector:{kind.lower()}_vector")
 
 
 _choose_headless_gl()

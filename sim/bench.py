@@ -58,14 +58,17 @@ def bench_task(task: str = "handover", predictor: str = "h36m-world", steps: int
             "machine": {**state, "torch_threads": torch.get_num_threads()}}  # threads as the tasks set them
 
 
-def bench_vector(task: str = "handover", num_envs: int = 16, steps: int = 40, predictor: str = "h36m-world") -> dict:
+def bench_vector(task: str = "handover", num_envs: int = 16, steps: int = 40, predictor: str = "h36m-world",
+                 workers: int = 1) -> dict:
     """Environment steps per second of the Gymnasium environment, ``num_envs`` of them in the batched vector
-    env (one predictor call per step for all) against one environment alone, the same random actions
-    (seeded) and seeds; each timed after a few warm-up steps, episodes reset as they end."""
+    env (one predictor call per step for all, or per process with ``workers`` > 1) against one environment
+    alone, the same random actions (seeded) and seeds; each timed after a few warm-up steps, episodes reset
+    as they end."""
     import gymnasium as gym
 
     env_id = {"handover": "sim:unimask_sim/Handover-v0", "teleop": "sim:unimask_sim/Teleop-v0"}[task]
-    vector = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", predictor=predictor)
+    vector = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", predictor=predictor,
+                          workers=workers)
     single = gym.make(env_id, predictor=predictor)
     rng = np.random.default_rng(0)
     space = vector.single_action_space
@@ -90,7 +93,7 @@ def bench_vector(task: str = "handover", num_envs: int = 16, steps: int = 40, pr
     vector.close()
     single.close()
     return {"envs": num_envs, "env_steps_per_s": round(vector_rate, 1), "single_env_steps_per_s": round(single_rate, 1),
-            "speedup": round(vector_rate / single_rate, 2), "task": task, "predictor": predictor,
+            "speedup": round(vector_rate / single_rate, 2), "workers": workers, "task": task, "predictor": predictor,
             "torch_threads": torch.get_num_threads()}
 
 

@@ -68,6 +68,8 @@ def build_parser() -> CliParser:
                     help="torch intra-op threads of the control loop (default 1, or $UNIMASK_SIM_TORCH_THREADS)")
     be.add_argument("--envs", type=int_option(1, 256),
                     help="also time N Gymnasium environments batched together against one alone ('vector' in the JSON)")
+    be.add_argument("--workers", type=int_option(1, 256), default=1,
+                    help="with --envs: processes the N environments are split over (each batches its share)")
     be.add_argument("--ik", action="store_true", help="time the handover's arm IK instead (default scenario)")
     be.add_argument("--robot", default="panda", choices=("panda", "arm7"), help="with --ik: the robot")
     be.add_argument("--episodes", type=int_option(1), default=5, help="with --ik: episodes timed")
@@ -195,7 +197,7 @@ def _cmd_bench(args) -> None:
     else:
         result = bench_task(args.task, args.predictor, args.steps)
         if args.envs:
-            result["vector"] = bench_vector(args.task, args.envs, predictor=args.predictor)
+            result["vector"] = bench_vector(args.task, args.envs, predictor=args.predictor, workers=args.workers)
         if result["machine"]["busy"]:
             print(f"unimask-sim bench: warning: other processes kept {100 * result['machine']['cpu_busy_before']:.0f} "
                   "% of the machine busy; timings are slower and noisier than on an idle machine", file=sys.stderr)

@@ -288,3 +288,35 @@ def test_rendering_follows_each_reset_to_its_new_scene(offscreen_gl):
     second = env.render()
     assert first.shape == second.shape == (240, 320, 3) and second.std() > 1.0
     env.close()
+
+
+@pytest.mark.parametrize("env_id", [HANDOVER, TELEOP])
+def test_sharded_vector_env_equals_the_batched_one(env_id):
+    """workers=2: the environments split over two processes, each batching its share; the same observations
+    (up to the batched arithmetic's rounding), rewards, ends and infos as one batched process."""
+    kwargs = {"num_envs": 3, "vectorization_mode": "vector_entry_point", "predictor": "h36m-world-fast"}
+    sharded, batched = gym.make_vec(env_id, workers=2, **kwargs), gym.make_vec(env_id, **kwargs)
+    assert sharded.single_observation_space == batched.single_observation_space
+    rng = np.random.default_rng(2)
+    try:
+        results = [sharded.reset(seed=[7, 8, 9]), batched.reset(seed=[7, 8, 9])]
+        for _ in range(4):
+            action = rng.uniform(-1, 1, (3, *batched.single_action_space.shape)).astype(np.float32)
+            got, want = sharded.step(action), batched.step(action)
+            for key in want[0]:
+                np.testing.assert_allclose(got[0][key], want[0][key], atol=1e-5, rtol=0)
+            np.testing.assert_allclose(got[1], want[1], atol=1e-6, rtol=0)  # teleop's reward follows the prediction
+            for k in (2, 3):
+                np.testing.assert_array_equal(got[k], want[k])
+            assert got[4].keys() == want[4].keys()
+            for key, value in want[4].items():
+                if value.dtype.kind in "fc":
+                    np.testing.assert_allclose(got[4][key], value, atol=1e-5, rtol=0)
+                else:
+                    np.testing.assert_array_equal(got[4][key], value)
+        assert results[0][0].keys() == results[1][0].keys()
+    finally:
+        sharded.close()
+        batched.close()
+    with pytest.raises(ValueError, match="workers must be in 1 … num_envs"):
+        gym.make_vec(env_id, workers=4, **kwargs)
