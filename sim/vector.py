@@ -27,6 +27,14 @@ __all__ = ["BatchedVectorEnv", "HandoverVectorEnv", "ShardedVectorEnv", "TeleopV
            "teleop_vector"]
 
 
+def _seeds(seed: int | list[int | None] | None, num_envs: int) -> list[int | None]:
+    """One seed per environment: a list as given, an int s as s, s + 1, …, None for every one."""
+    seeds = list(seed) if isinstance(seed, (list, tuple)) else [None if seed is None else seed + i for i in range(num_envs)]
+    if len(seeds) != num_envs:
+        raise ValueError(f"reset: {len(seeds)} seeds for {num_envs} environments")
+    return seeds
+
+
 class BatchedVectorEnv(gym.vector.VectorEnv):
     """``num_envs`` copies of ``env_class(**kwargs)``, stepped together (see the module docstring)."""
 
@@ -48,10 +56,7 @@ class BatchedVectorEnv(gym.vector.VectorEnv):
         self._ended = np.zeros(num_envs, bool)
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
-        seeds = seed if isinstance(seed, (list, tuple)) else \
-            [None if seed is None else seed + i for i in range(self.num_envs)]
-        if len(seeds) != self.num_envs:
-            raise ValueError(f"reset: {len(seeds)} seeds for {self.num_envs} environments")
+        seeds = _seeds(seed, self.num_envs)
         observations, infos = [], {}
         for i, (env, s) in enumerate(zip(self.envs, seeds)):
             obs, info = env.reset(seed=s, options=options)
@@ -140,10 +145,7 @@ class ShardedVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, num_envs)
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
-        seeds = seed if isinstance(seed, (list, tuple)) else \
-            [None if seed is None else seed + i for i in range(self.num_envs)]
-        if len(seeds) != self.num_envs:
-            raise ValueError(f"reset: {len(seeds)} seeds for {self.num_envs} environments")
+        seeds = _seeds(seed, self.num_envs)
         for pipe, part in zip(self._pipes, self._slices):
             pipe.send(("reset", {"seed": list(seeds[part]), "options": options}))
         results = [self._receive(pipe) for pipe in self._pipes]
