@@ -161,9 +161,7 @@ class ShardedVectorEnv(gym.vector.VectorEnv):
                 np.concatenate(truncated), self._join_infos(infos))
 
     def _join(self, observations):
-        out = create_empty_array(self.single_observation_space, self.num_envs)
-        return concatenate(self.single_observation_space, [unbatched for part in observations
-                                                          for unbatched in _unbatch(part, self.single_observation_space)], out)
+        return _join_batches(list(observations))
 
     def _join_infos(self, parts: list[dict]) -> dict:
         infos: dict = {}
@@ -194,11 +192,11 @@ class ShardedVectorEnv(gym.vector.VectorEnv):
                 process.terminate()
 
 
-def _unbatch(batch, space):
-    from gymnasium.vector.utils import iterate
-
-    return list(iterate(batch_space(space, len(next(iter(batch.values()))) if isinstance(batch, dict) else len(batch)),
-                        batch))
+def _join_batches(parts: list):
+    """The shards' batched observations (arrays, or dicts of them) as one batch, in shard order."""
+    if isinstance(parts[0], dict):
+        return {key: _join_batches([part[key] for part in parts]) for key in parts[0]}
+    return np.concatenate(parts)
 
 
 def _split_infos(infos: dict) -> list[dict]:
@@ -238,11 +236,16 @@ def _shard_worker(pipe, vector_class: type[BatchedVectorEnv], size: int, kwargs:
             pipe.send(("error", f"{type(err).__name__}: {err}"))
 
 
+def _vector(vector_class: type[BatchedVectorEnv], num_envs: int, workers: int, kwargs: dict) -> gym.vector.VectorEnv:
+    """Batched in this process (one worker), or sharded over ``workers`` processes."""
+    return vector_class(num_envs, **kwargs) if workers == 1 else ShardedVectorEnv(vector_class, num_envs, workers, **kwargs)
+
+
 def handover_vector(num_envs: int, workers: int = 1, **kwargs) -> gym.vector.VectorEnv:
     """The Handover-v0 vector entry point: batched in this process, or sharded over ``workers`` processes."""
-    return HandoverVectorEnv(num_envs, **kwargs) if workers == 1 else ShardedVectorEnv(HandoverVectorEnv, num_envs, workers, **kwargs)
+    return _vector(HandoverVectorEnv, num_envs, workers, kwargs)
 
 
 def teleop_vector(num_envs: int, workers: int = 1, **kwargs) -> gym.vector.VectorEnv:
     """The Teleop-v0 vector entry point (see :func:`handover_vector`)."""
-    return TeleopVectorEnv(num_envs, **kwargs) if workers == 1 else ShardedVectorEnv(TeleopVectorEnv, num_envs, workers, **kwargs)
+    return _vector(TeleopVectorEnv, num_envs, workers, kwargs)
