@@ -59,7 +59,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from unimask.skeleton import Skeleton
+from unimask.skeleton import Skeleton, fk
 
 __all__ = [
     "HUMAN_GEOM_GROUP",
@@ -236,11 +236,9 @@ def attach_human(spec: mujoco.MjSpec, skeleton: Skeleton, *, name_prefix: str = 
     if not (math.isfinite(radius_scale) and radius_scale > 0):
         raise ValueError(f"radius_scale must be a positive number, got {radius_scale}")
     limbs = skeleton.limb_of_joints()
-    rest = np.zeros_like(skeleton.offsets)  # rest-pose joint positions, world-aligned [m]
+    rest = fk(skeleton, np.broadcast_to(np.eye(3), (skeleton.num_joints, 3, 3))) @ R_WORLD_FROM_SKEL.T  # [m]
     bodies: list[mujoco.MjsBody] = []
     for j, parent in enumerate(skeleton.parents):
-        offset = R_WORLD_FROM_SKEL @ skeleton.offsets[j]
-        rest[j] = offset if parent < 0 else rest[parent] + offset
         if kinematic:
             bodies.append(_add_mocap_body(spec.worldbody, skeleton, j, name_prefix, rest[j]))
         else:
