@@ -23,16 +23,17 @@ TASK_SCENARIOS = {"handover": (_HANDOVER, {}),
 STAGES = ("replay", "occlusion", "predictor", "plan", "physics")
 
 
-def bench_task(task: str = "handover", predictor: str = "h36m-world", steps: int = 250, warmup: int = 15) -> dict:
+def bench_task(task: str = "handover", predictor: str = "h36m-world", steps: int = 250, warmup: int = 15,
+               runtime: str = "torch") -> dict:
     """Time ``steps`` control steps of the task's scenario (episodes of seeds 0, 1, … back to back) and
     report per-stage medians [ms]: ``replay`` (posing the human, forward kinematics), ``occlusion`` (the
     perception models, ray casts included), ``predictor``, ``plan`` (policy and IK, or the avatar's
     retargeting), ``physics`` (the control period's MuJoCo steps and the task's rules), and ``total``, the
-    median of whole steps (not the sum of the medians)."""
+    median of whole steps (not the sum of the medians). ``runtime``: what runs a checkpoint's network."""
     from sim.scenario import build_task, load_scenario
 
     path, overrides = TASK_SCENARIOS[task]
-    scenario, _ = load_scenario(path, {**overrides, "predictor.name": predictor})
+    scenario, _ = load_scenario(path, {**overrides, "predictor.name": predictor, "predictor.runtime": runtime})
     state = machine()  # before the run, so that the run itself is not counted as load
     samples: dict[str, list[float]] = {stage: [] for stage in (*STAGES, "total")}
     seed, current = 0, None
@@ -52,48 +53,55 @@ def bench_task(task: str = "handover", predictor: str = "h36m-world", steps: int
             samples["physics"].append(times["act"])
             samples["total"].append(total)
     step_ms = {stage: round(float(np.median(v)), 3) for stage, v in samples.items()}
-    return {"task": task, "scenario": path.name, "predictor": predictor, "control_hz": current.control_hz,
+    return {"task": task, "scenario": path.name, "predictor": predictor, "runtime": runtime, "control_hz": current.control_hz,
             "physics_substeps": current.substeps, "steps": steps, "episodes": seed, "step_ms": step_ms,
             "realtime_factor": round(1000.0 / current.control_hz / step_ms["total"], 2),
             "machine": {**state, "torch_threads": torch.get_num_threads()}}  # threads as the tasks set them
 
 
 def bench_vector(task: str = "handover", num_envs: int = 16, steps: int = 40, predictor: str = "h36m-world",
-                 workers: int = 1) -> dict:
+                 workers: int = 1, rounds: int = 5, runtime: str = "torch") -> dict:
     """Environment steps per second of the Gymnasium environment, ``num_envs`` of them in the batched vector
     env (one predictor call per step for all, or per process with ``workers`` > 1) against one environment
-    alone, the same random actions (seeded) and seeds; each timed after a few warm-up steps, episodes reset
-    as they end."""
+    alone, the same random actions (seeded) and seeds, episodes reset as they end. The two alternate for
+    ``rounds`` rounds (``steps`` vector steps, then a third as many environment steps of the single one),
+    so that the machine's drifting speed reaches both alike; the speed-up is the median of the rounds'
+    ratios."""
     import gymnasium as gym
 
     env_id = {"handover": "sim:unimask_sim/Handover-v0", "teleop": "sim:unimask_sim/Teleop-v0"}[task]
     vector = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", predictor=predictor,
-                          workers=workers)
-    single = gym.make(env_id, predictor=predictor)
-    rng = np.random.default_rng(0)
+                          workers=workers, predictor_runtime=runtime)
+    single = gym.make(env_id, predictor=predictor, predictor_runtime=runtime)
     space = vector.single_action_space
-    actions = rng.uniform(-0.3, 0.3, (steps + 3, num_envs, *space.shape)).astype(space.dtype)
+    actions = np.random.default_rng(0).uniform(-0.3, 0.3, (rounds * steps + 3, num_envs, *space.shape))
+    actions = actions.astype(space.dtype)
     vector.reset(seed=list(range(num_envs)))
+    single.reset(seed=0)
     for a in actions[:3]:
         vector.step(a)
-    start = time.perf_counter()
-    for a in actions[3:]:
-        vector.step(a)
-    vector_rate = steps * num_envs / (time.perf_counter() - start)
-    single.reset(seed=0)
-    count, start = 0, None
-    for k, a in enumerate(actions.reshape(-1, *space.shape)[: 3 + steps * num_envs // 4]):
-        if k == 3:
-            start = time.perf_counter()
-        _, _, terminated, truncated, _ = single.step(a)
-        count += k >= 3
-        if terminated or truncated:
-            single.reset()
-    single_rate = count / (time.perf_counter() - start)
+        single.step(a[0])
+    single_actions = iter(actions[3:].reshape(-1, *space.shape))
+    single_steps = steps * num_envs // 3  # about as long as the vector's steps at a 3x speed-up
+    vector_rates, single_rates = [], []
+    for r in range(rounds):
+        start = time.perf_counter()
+        for a in actions[3 + r * steps: 3 + (r + 1) * steps]:
+            vector.step(a)
+        vector_rates.append(steps * num_envs / (time.perf_counter() - start))
+        start = time.perf_counter()
+        for _ in range(single_steps):
+            _, _, terminated, truncated, _ = single.step(next(single_actions))
+            if terminated or truncated:
+                single.reset()
+        single_rates.append(single_steps / (time.perf_counter() - start))
     vector.close()
     single.close()
-    return {"envs": num_envs, "env_steps_per_s": round(vector_rate, 1), "single_env_steps_per_s": round(single_rate, 1),
-            "speedup": round(vector_rate / single_rate, 2), "workers": workers, "task": task, "predictor": predictor,
+    ratios = [v / s for v, s in zip(vector_rates, single_rates)]
+    return {"envs": num_envs, "env_steps_per_s": round(float(np.median(vector_rates)), 1),
+            "single_env_steps_per_s": round(float(np.median(single_rates)), 1),
+            "speedup": round(float(np.median(ratios)), 2), "round_speedups": [round(x, 2) for x in ratios],
+            "rounds": rounds, "workers": workers, "task": task, "predictor": predictor, "runtime": runtime,
             "torch_threads": torch.get_num_threads()}
 
 

@@ -151,12 +151,15 @@ class HandoverEnv(_TestbedEnv):
             perception, predictor, object and robot replace the five task options above, and
             ``reset(seed=s)`` starts the very episode ``unimask-sim run SCENARIO --seed s`` runs (the same
             reach, object and sensor noise), so an agent is scored on the benchmark's episodes.
+        predictor_runtime: what runs a checkpoint predictor's network, "torch" or "onnxruntime" (a
+            scenario's own ``predictor.runtime`` replaces it).
     """
 
     def __init__(self, *, predictor: str = "h36m-world", burst_p: float = 0.3, line_of_sight: bool = True,
                  noise_m: float = 0.005, history: int = 10, include_prediction: bool = True,
                  randomize: bool = True, flatten: bool = False, render_mode: str | None = None,
-                 scenario: str | None = None) -> None:
+                 scenario: str | None = None, predictor_runtime: str = "torch") -> None:
+        self.predictor_runtime = predictor_runtime
         self._scenario = _handover_scenario(scenario) if scenario else None
         self._scenes: dict[str, HandoverTask] = {}  # object shape → the task whose scene holds that object
         if self._scenario is not None:
@@ -176,7 +179,8 @@ class HandoverEnv(_TestbedEnv):
 
     def _build(self, clip, seed: int) -> None:
         if not self._restart(clip, seed):
-            self._use(HandoverTask(clip, clip.skeleton, self.perception, self.predictor_name, self.config, seed=seed))
+            self._use(HandoverTask(clip, clip.skeleton, self.perception, self.predictor_name, self.config, seed=seed,
+                                   predictor_runtime=self.predictor_runtime))
 
     def _build_episode(self, seed: int) -> None:
         """The scenario's episode ``seed``, exactly as the runner builds it."""
@@ -299,6 +303,7 @@ class TeleopEnv(_TestbedEnv):
         include_prediction: add the predictor's output to the observation.
         flatten: one flat Box observation instead of a Dict.
         render_mode: None or "rgb_array".
+        predictor_runtime: what runs a checkpoint predictor's network, "torch" or "onnxruntime".
     """
 
     def _view(self):
@@ -311,8 +316,8 @@ class TeleopEnv(_TestbedEnv):
 
     def __init__(self, *, predictor: str = "h36m-world", motion: str = "walk", latency_s: float = 0.2,
                  burst_p: float = 0.0, noise_m: float = 0.005, history: int = 10, include_prediction: bool = True,
-                 flatten: bool = False, render_mode: str | None = None) -> None:
-        self.motion, self.predictor_name = motion, predictor
+                 flatten: bool = False, render_mode: str | None = None, predictor_runtime: str = "torch") -> None:
+        self.motion, self.predictor_name, self.predictor_runtime = motion, predictor, predictor_runtime
         self.perception = PerceptionConfig(line_of_sight=False, burst_p=burst_p, noise_m=noise_m)
         self.teleop = TeleopConfig(latency_s=latency_s, compensate=True, duration_s=10.0)
         self._build(0)
@@ -326,7 +331,8 @@ class TeleopEnv(_TestbedEnv):
         clip = make_clip(self.motion, duration=10.0, seed=seed)
         if getattr(self, "task", None) is not None and self.task.restart(clip, seed):
             return
-        self.task = TeleopTask(clip, clip.skeleton, self.perception, self.predictor_name, self.teleop, seed=seed)
+        self.task = TeleopTask(clip, clip.skeleton, self.perception, self.predictor_name, self.teleop, seed=seed,
+                               predictor_runtime=self.predictor_runtime)
         self._drop_renderer()
         model = self.task.model
         joints = [model.joint(n).id for n in self.task.avatar.actuated_joints]

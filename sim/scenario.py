@@ -41,6 +41,7 @@ from unimask.baselines import make_baseline
 from unimask.checkpoints import MODEL_KEYS, read_checkpoint, shipped_checkpoints
 from unimask.config import ConfigError, check_range, load_dataclass, load_toml
 from unimask.data.synthetic import BUILTIN_MOTIONS, Clip, make_clip
+from unimask.export import RUNTIMES, require_onnx
 from unimask.skeleton import fk, h36m_skeleton, joint_map
 
 # The predictors see Human3.6M's joints (the shipped checkpoints' tree); a clip on another tree is mapped onto it.
@@ -116,8 +117,16 @@ class MotionConfig:
 class PredictorConfig:
     name: str = "h36m-world"
     params: dict[str, Any] = field(default_factory=dict)
+    runtime: str = "torch"
 
     def __post_init__(self) -> None:
+        if self.runtime not in RUNTIMES:
+            raise ValueError(f"runtime must be one of {', '.join(map(repr, RUNTIMES))}, got {self.runtime!r}")
+        if self.runtime == "onnxruntime":
+            try:
+                require_onnx()
+            except ImportError as err:
+                raise ValueError(f"runtime: {err}") from None
         if is_plugin(self.name):
             return check_plugin_params(self.name, self.params)  # imports it: a missing class fails here
         if self.params:
@@ -400,7 +409,7 @@ def build_task(scenario: Scenario, seed: int, data_root: str | Path | None = Non
 
     clip = make_motion(scenario, seed, data_root)
     kwargs = {"control_hz": scenario.scenario.control_hz, "human_position": scenario.motion.position, "seed": seed,
-              "predictor_params": dict(scenario.predictor.params)}
+              "predictor_params": dict(scenario.predictor.params), "predictor_runtime": scenario.predictor.runtime}
     if scenario.scenario.task == "handover":
         return HandoverTask(clip, clip.skeleton, scenario.perception, scenario.predictor.name, scenario.handover,
                             robot=scenario.robot.adapter, **kwargs)

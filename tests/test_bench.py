@@ -3,6 +3,7 @@
 import json
 
 import mujoco
+import numpy as np
 import pytest
 
 from sim.bench import STAGES, bench_task
@@ -70,4 +71,5 @@ def test_bench_envs_reports_batched_against_single_throughput(tmp_path):
     assert main(["bench", "--predictor", "zero-velocity", "--steps", "5", "--envs", "2", "--json", str(out)]) == 0
     vector = json.loads(out.read_text())["vector"]
     assert vector["envs"] == 2 and vector["env_steps_per_s"] > 0 and vector["single_env_steps_per_s"] > 0
-    assert vector["speedup"] == pytest.approx(vector["env_steps_per_s"] / vector["single_env_steps_per_s"], rel=0.02)
+    assert len(vector["round_speedups"]) == vector["rounds"] == 5  # vector and single alternate, round by round
+    assert vector["speedup"] == pytest.approx(float(np.median(vector["round_speedups"])), abs=0.01)

@@ -63,6 +63,10 @@ def build_parser() -> CliParser:
     en.add_argument("checkpoints", nargs="+", help="two or more checkpoint files (e.g. runs/NAME/best.pt)")
     en.add_argument("--out", type=Path, required=True, help="ensemble checkpoint to write")
 
+    ex = sub.add_parser("export", help="write a checkpoint's network as an ONNX model (ONNX Runtime, robots)")
+    ex.add_argument("checkpoint", help="a checkpoint file or the name of a shipped one (e.g. h36m-world)")
+    ex.add_argument("--out", type=Path, required=True, help="the .onnx file to write")
+
     cu = sub.add_parser("curves", help="plot a checkpoint's training curves as PNG")
     cu.add_argument("checkpoint", type=Path)
     cu.add_argument("--out", type=Path, required=True)
@@ -165,6 +169,22 @@ def _cmd_ensemble(args) -> None:
     print(f"wrote {build_ensemble(args.checkpoints, args.out, command)}")
 
 
+def _cmd_export(args) -> None:
+    from unimask.checkpoints import load_checkpoint, resolve_checkpoint
+    from unimask.export import export_onnx, max_difference, require_onnx
+
+    source = resolve_checkpoint(args.checkpoint)
+    check_output_file(args.out, "--out", inputs=[source])
+    try:
+        require_onnx()
+    except ImportError as err:
+        raise UsageError(str(err)) from None
+    model, meta = load_checkpoint(source)
+    path = export_onnx(model, meta, args.out)
+    print(f"wrote {path} (ONNX Runtime against torch on 16 forecast windows: at most "
+          f"{max_difference(model, path):.1e} apart, in the checkpoint's units)")
+
+
 def _cmd_curves(args) -> None:
     from unimask.plots import plot_training_curves
 
@@ -173,7 +193,7 @@ def _cmd_curves(args) -> None:
 
 
 COMMANDS = {"eval": _cmd_eval, "train": _cmd_train, "ensemble": _cmd_ensemble, "bench": _cmd_bench,
-            "curves": _cmd_curves}
+            "curves": _cmd_curves, "export": _cmd_export}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -61,10 +61,11 @@ def read_text(path: str | os.PathLike, what: str = "text file") -> str:
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[Path], object]) -> Path:
-    """Call ``write(tmp)`` on a temporary path beside ``path``, then rename it onto ``path``."""
+    """Call ``write(tmp)`` on a temporary path beside ``path``, then rename it onto ``path``. The temporary
+    name holds the process id: two processes writing one path (sweep workers filling a cache) never share it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{path.suffix}")
     try:
         write(tmp)
         os.replace(tmp, path)

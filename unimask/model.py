@@ -256,7 +256,12 @@ class UniMaskM(nn.Module):
             (B, T, J, C) prediction in input units.
         """
         self._check_inputs(x, visible)
-        x_fill = fill_missing((x - self.data_mean) / self.data_std, visible)
+        return self.network(fill_missing((x - self.data_mean) / self.data_std, visible), visible)
+
+    def network(self, x_fill: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+        """All of :meth:`forward` after X_fill: the filled, normalised window (B, T, J, C) and ``visible``
+        → the prediction in input units. The part :mod:`unimask.export` writes to ONNX (whose operators
+        have no cumulative maximum for the fill)."""
         x_ref = reference_motion(x_fill, visible)
         net_input = self._network_input(x_fill, visible)
         coefficients = self._to_coefficients(net_input)

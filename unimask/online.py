@@ -48,13 +48,24 @@ class ModelPredictor:
             x = torch.cat([x, x[:, -1:].expand(-1, pad, -1, -1)], 1)
             visible = torch.cat([visible, visible.new_zeros(visible.shape[0], pad, visible.shape[2])], 1)
         dtype = x.dtype
-        return self.model(x.float(), visible)[:, :frames].to(dtype)
+        return self._run(x.float(), visible)[:, :frames].to(dtype)
+
+    def _run(self, x: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+        return self.model(x, visible)
 
 
 def load_predictor(path_or_name: str | Path, *, frame: str | None = None, skeleton: Skeleton | None = None,
-                   device: str = "cpu") -> ModelPredictor:
+                   device: str = "cpu", runtime: str = "torch") -> ModelPredictor:
+    """A checkpoint as a predictor; ``runtime="onnxruntime"`` runs its network with ONNX Runtime
+    (:mod:`unimask.export`; exported once, then cached)."""
     model, meta = load_checkpoint(path_or_name, skeleton=skeleton, frame=frame, device=device)
-    return ModelPredictor(model, meta)
+    if runtime == "torch":
+        return ModelPredictor(model, meta)
+    if runtime == "onnxruntime" and device == "cpu":
+        from unimask.export import OnnxPredictor, cached_onnx
+
+        return OnnxPredictor(model, meta, cached_onnx(model, meta))
+    raise ValueError(f"runtime must be 'torch', or 'onnxruntime' on the CPU; got {runtime!r} on {device!r}")
 
 
 class Prediction(NamedTuple):
@@ -75,7 +86,7 @@ def _predictor_key(predictor) -> tuple:
     """What makes two predictors interchangeable in one batched call: the checkpoint, or the baseline and
     its parameters."""
     if isinstance(predictor, ModelPredictor):
-        return ("model", str(predictor.meta.get("path")))
+        return ("model", type(predictor).__name__, str(predictor.meta.get("path")))
     return (type(predictor).__name__, tuple(sorted((k, repr(v)) for k, v in vars(predictor).items())))
 
 
@@ -121,8 +132,15 @@ class StreamingPredictor:
     def from_loaded(cls, model: UniMaskM, meta: dict) -> StreamingPredictor:
         """A stream of its own around an already loaded checkpoint (``load_checkpoint``'s model and meta),
         which several streams may share: the model is only read."""
-        return cls(ModelPredictor(model, meta), model.skeleton.num_predicted, int(meta["t_obs"]),
-                   int(meta["t_pred"]), meta["skeleton"].reference_position(), float(meta["fps"]))
+        return cls.from_predictor(ModelPredictor(model, meta))
+
+    @classmethod
+    def from_predictor(cls, predictor: ModelPredictor) -> StreamingPredictor:
+        """A stream of its own around a checkpoint's predictor (:func:`load_predictor`), which several
+        streams may share."""
+        meta = predictor.meta
+        return cls(predictor, predictor.model.skeleton.num_predicted, int(meta["t_obs"]), int(meta["t_pred"]),
+                   meta["skeleton"].reference_position(), float(meta["fps"]))
 
     @classmethod
     def baseline(cls, name: str, num_joints: int, t_obs: int = 10, t_pred: int = 25, **params) -> StreamingPredictor:

@@ -6,9 +6,12 @@ of 35) of the built-in motions.
     OMP_NUM_THREADS=1 python docs/tools/inference_options.py --json docs/results/inference_options.json
     OMP_NUM_THREADS=1 python docs/tools/inference_options.py --compile ...   # adds torch.compile (slow to build)
 
-Options: ``eager`` (what the testbed runs), ``jit-trace`` (TorchScript trace of the forward; deprecated in
-torch 2.13), ``export`` (``torch.export`` program as a module), ``bf16-autocast``, ``int8-dynamic`` (dynamic
-int8 quantisation of the transformer's linear layers), ``compile`` (``torch.compile``, inductor).
+Options: ``eager`` (what the testbed runs), ``onnxruntime`` (the network exported to ONNX and run by ONNX
+Runtime, :mod:`unimask.export`; the testbed's ``predictor.runtime = "onnxruntime"``), ``jit-trace``
+(TorchScript trace of the forward; deprecated in torch 2.13), ``export`` (``torch.export`` program as a
+module), ``bf16-autocast``, ``int8-dynamic`` (dynamic int8 quantisation of the transformer's linear layers),
+``compile`` (``torch.compile``, inductor). The options are timed in turns, a slice of the repeats each, so
+that the machine's drifting speed reaches them alike.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import torch
 from unimask.bench import time_call
 from unimask.checkpoints import load_checkpoint
 from unimask.data.synthetic import make_clip
+from unimask.export import OnnxPredictor, cached_onnx
 from unimask.fileio import atomic_write
 
 MOTIONS = ("walk", "reach_handover", "wave")
@@ -46,7 +50,7 @@ def forecast_windows(skeleton, window: int, t_obs: int, count: int) -> tuple[tor
     return x, visible
 
 
-def options(model, example: tuple[torch.Tensor, torch.Tensor], with_compile: bool) -> dict:
+def options(model, meta: dict, example: tuple[torch.Tensor, torch.Tensor], with_compile: bool) -> dict:
     """name → a callable (x, visible) → output, built for the example's shapes."""
     def autocast(x, visible):
         with torch.autocast("cpu", dtype=torch.bfloat16):
@@ -56,8 +60,8 @@ def options(model, example: tuple[torch.Tensor, torch.Tensor], with_compile: boo
     for name in ("encoder", "decoder"):
         setattr(quantised, name, torch.ao.quantization.quantize_dynamic(getattr(quantised, name), {torch.nn.Linear},
                                                                         dtype=torch.qint8))
-    built = {"eager": model, "bf16-autocast": autocast, "int8-dynamic": quantised,
-             "export": torch.export.export(model, example).module()}
+    built = {"eager": model, "onnxruntime": OnnxPredictor(model, meta, cached_onnx(model, meta)),
+             "bf16-autocast": autocast, "int8-dynamic": quantised, "export": torch.export.export(model, example).module()}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         built["jit-trace"] = torch.jit.trace(model, example, check_trace=False)
@@ -66,8 +70,13 @@ def options(model, example: tuple[torch.Tensor, torch.Tensor], with_compile: boo
     return built
 
 
-def median_ms(run, x, visible, repeats: int) -> float:
-    return 1e3 * float(np.median(time_call(lambda: run(x, visible), repeats)))
+def median_ms_in_turns(built: dict, x, visible, repeats: int, turns: int = 5) -> dict[str, float]:
+    """name → median ms per call, each option timed ``repeats // turns`` calls per turn, in turns."""
+    samples: dict[str, list] = {name: [] for name in built}
+    for _ in range(turns):
+        for name, run in built.items():
+            samples[name].extend(time_call(lambda run=run: run(x, visible), repeats // turns))
+    return {name: 1e3 * float(np.median(s)) for name, s in samples.items()}
 
 
 def measure(checkpoint: str, batch: int, repeats: int, with_compile: bool) -> dict:
@@ -78,11 +87,12 @@ def measure(checkpoint: str, batch: int, repeats: int, with_compile: bool) -> di
         eager = model(x, visible)
         error_eager = torch.linalg.vector_norm(eager - x, dim=-1)[:, int(meta["t_obs"]):].mean()
     for size in (1, batch):
-        built = options(model, (x[:size], visible[:size]), with_compile)
+        built = options(model, meta, (x[:size], visible[:size]), with_compile)
         with torch.inference_mode():
+            times = median_ms_in_turns(built, x[:size], visible[:size], repeats)
             for name, run in built.items():
                 row = rows.setdefault(name, {})
-                row[f"ms_per_window_batch{size}"] = round(median_ms(run, x[:size], visible[:size], repeats) / size, 3)
+                row[f"ms_per_window_batch{size}"] = round(times[name] / size, 3)
                 if size == 1:  # accuracy on all windows, one at a time (the shapes the option was built for)
                     out = torch.cat([run(x[i:i + 1], visible[i:i + 1]).float() for i in range(len(x))])
                     forecast = torch.linalg.vector_norm(out - x, dim=-1)[:, int(meta["t_obs"]):].mean()

@@ -77,6 +77,7 @@ class HandoverTask:
         human_position: (x, y) of the human [m]; it faces +x, the arm.
         seed: seeds the occlusion.
         predictor_params: the baseline predictor's parameters (e.g. ``{"window": 6}`` for lsq-velocity).
+        predictor_runtime: what runs a checkpoint's network: "torch" or "onnxruntime" (:mod:`unimask.export`).
         robot: the manipulator and the names of its parts (:class:`sim.assets.RobotAdapter`).
     """
 
@@ -86,7 +87,8 @@ class HandoverTask:
     def __init__(self, clip: Clip, skeleton: Skeleton, perception: PerceptionConfig | None = None,
                  predictor: str = "h36m-world", config: HandoverConfig | None = None, *,
                  control_hz: float = 25.0, human_position: tuple[float, float] = (0.0, 0.0), seed: int = 0,
-                 predictor_params: dict | None = None, robot: RobotAdapter = PANDA) -> None:
+                 predictor_params: dict | None = None, robot: RobotAdapter = PANDA,
+                 predictor_runtime: str = "torch") -> None:
         perception, config = perception or PerceptionConfig(), config or HandoverConfig()
         self.robot = robot
         self.config, self.clip, self.skeleton, self.control_hz = config, clip, skeleton, control_hz
@@ -127,7 +129,8 @@ class HandoverTask:
         self.goal_point = base + towards * config.goal_m[0] + left * config.goal_m[1] + _UP * config.goal_m[2]
         delay = round(perception.total_delay_s * control_hz) / control_hz
         pipeline = build_perception(perception, self.model, self.data, self.replay.layout, skeleton, self.dt, seed)
-        self.perceiver = make_perceiver(predictor, pipeline, skeleton, delay, self.replay, params=predictor_params)
+        self.perceiver = make_perceiver(predictor, pipeline, skeleton, delay, self.replay, params=predictor_params,
+                                        runtime=predictor_runtime)
         self.lookahead_frames = max(1, round(config.lookahead_s * self.perceiver.fps))
         self.ghost_frames = self.lookahead_frames  # the video's prediction ghost: the far end of the plan
         self.seed = seed

@@ -21,16 +21,18 @@ from sim.human import R_WORLD_FROM_SKEL
 from sim.occlusion import Cameras, Observation, OcclusionPipeline
 from sim.predictors import OnlinePredictor, is_plugin, make_plugin
 from sim.tasks.common import BASELINES, ORACLE_NOW, ORACLES
-from unimask.online import StreamingPredictor, load_checkpoint, resolve_checkpoint, shipped_checkpoints
+from unimask.online import ModelPredictor, StreamingPredictor, load_predictor, resolve_checkpoint, shipped_checkpoints
 from unimask.skeleton import Skeleton, joint_map
 
 __all__ = ["OracleTrack", "Percept", "Perceiver", "Sensed", "make_perceiver", "make_predictor", "perceive_together"]
 
 
 def make_predictor(name: str, skeleton: Skeleton, t_obs: int = 10, t_pred: int = 25,
-                   params: dict | None = None) -> OnlinePredictor:
+                   params: dict | None = None, runtime: str = "torch") -> OnlinePredictor:
     """A predictor by name (:mod:`sim.predictors`): a baseline (with its ``params``), a shipped checkpoint, a
-    checkpoint file, or a plug-in ("module:Class" or an installed entry point, built with ``params``)."""
+    checkpoint file, or a plug-in ("module:Class" or an installed entry point, built with ``params``).
+    A checkpoint's network runs on ``runtime`` ("torch" or "onnxruntime", :mod:`unimask.export`); the other
+    predictors ignore it."""
     if is_plugin(name):
         return make_plugin(name, params, t_pred=t_pred)
     if name in BASELINES:
@@ -41,32 +43,33 @@ def make_predictor(name: str, skeleton: Skeleton, t_obs: int = 10, t_pred: int =
     if params:
         raise ValueError(f"predictor {name!r} takes no parameters; got {', '.join(params)}")
     try:
-        return _streaming_checkpoint(name, skeleton)
+        return _streaming_checkpoint(name, skeleton, runtime)
     except FileNotFoundError:
         raise FileNotFoundError(f"unknown predictor {name!r}; expected one of {', '.join(BASELINES)}, a shipped "
                                 f"checkpoint ({', '.join(shipped_checkpoints()) or 'none yet'}) or a file") from None
 
 
-def _streaming_checkpoint(name: str, skeleton: Skeleton) -> StreamingPredictor:
+def _streaming_checkpoint(name: str, skeleton: Skeleton, runtime: str = "torch") -> StreamingPredictor:
     """A streaming predictor on a checkpoint, its model read once per process: every episode (a Gymnasium
     env's reset, a vector env's copies) builds its own stream around the same read-only model in eval mode,
     instead of reading and building it again (80 ms of the 300 ms a handover task took to build)."""
     path = resolve_checkpoint(name).resolve()
     stat = path.stat()  # a rewritten file has another mtime or size, and is read again
     key = (str(path), stat.st_mtime_ns, stat.st_size, skeleton.name, skeleton.joint_names, tuple(skeleton.parents),
-           skeleton.offsets.tobytes(), tuple(skeleton.predicted))
+           skeleton.offsets.tobytes(), tuple(skeleton.predicted), runtime)
     if key not in _MODELS:
         if len(_MODELS) >= 8:
             _MODELS.pop(next(iter(_MODELS)))
-        _MODELS[key] = load_checkpoint(path, skeleton=skeleton, frame="world")
-    return StreamingPredictor.from_loaded(*_MODELS[key])
+        _MODELS[key] = load_predictor(path, skeleton=skeleton, frame="world", runtime=runtime)
+    return StreamingPredictor.from_predictor(_MODELS[key])
 
 
-_MODELS: dict[tuple, tuple] = {}  # checkpoint models read in this process (at most 8, oldest dropped)
+_MODELS: dict[tuple, ModelPredictor] = {}  # checkpoints' predictors read in this process (at most 8, oldest dropped)
 
 
 def make_perceiver(name: str, pipeline: OcclusionPipeline, skeleton: Skeleton, delay_s: float, replay,
-                   t_pred: int = 25, params: dict | None = None, aliases: dict[str, str] | None = None) -> Perceiver:
+                   t_pred: int = 25, params: dict | None = None, aliases: dict[str, str] | None = None,
+                   runtime: str = "torch") -> Perceiver:
     """The perception chain with the predictor ``name`` on ``skeleton``'s joints; the oracles read the true
     motion from ``replay``. A replay on another tree (a CMU or BVH clip for a Human3.6M predictor) is mapped
     onto ``skeleton`` by :func:`unimask.skeleton.joint_map` with the user's ``aliases`` (a ValueError names
@@ -77,8 +80,8 @@ def make_perceiver(name: str, pipeline: OcclusionPipeline, skeleton: Skeleton, d
         predicted = np.asarray(skeleton.predicted) if joints is None else joints[list(skeleton.predicted)]
         track = OracleTrack(replay, predicted, t_pred, hold_present=name == ORACLE_NOW)
         return Perceiver(pipeline, None, skeleton, delay_s, oracle=track, joint_map=joints)
-    return Perceiver(pipeline, make_predictor(name, skeleton, t_pred=t_pred, params=params), skeleton, delay_s,
-                     joint_map=joints)
+    predictor = make_predictor(name, skeleton, t_pred=t_pred, params=params, runtime=runtime)
+    return Perceiver(pipeline, predictor, skeleton, delay_s, joint_map=joints)
 
 
 class OracleTrack:

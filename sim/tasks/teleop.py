@@ -185,6 +185,7 @@ class TeleopTask:
         human_position: (x, y) of the human [m].
         seed: seeds the occlusion.
         predictor_params: the baseline predictor's parameters (e.g. ``{"window": 6}`` for lsq-velocity).
+        predictor_runtime: what runs a checkpoint's network: "torch" or "onnxruntime" (:mod:`unimask.export`).
     """
 
     sweep_plot_keys = (("tracking_error_mean_m_mean", "tracking_error_mean_m"), ("residual_lag_s_mean", "residual_lag_s"),
@@ -193,7 +194,7 @@ class TeleopTask:
     def __init__(self, clip: Clip, skeleton: Skeleton, perception: PerceptionConfig | None = None,
                  predictor: str = "h36m-world", config: TeleopConfig | None = None, *, control_hz: float = 25.0,
                  human_position: tuple[float, float] = (0.0, 0.0), seed: int = 0,
-                 predictor_params: dict | None = None) -> None:
+                 predictor_params: dict | None = None, predictor_runtime: str = "torch") -> None:
         perception, config = perception or PerceptionConfig(), config or TeleopConfig()
         self.config, self.clip, self.skeleton, self.control_hz = config, clip, skeleton, control_hz
         self.dt = 1.0 / control_hz
@@ -214,7 +215,8 @@ class TeleopTask:
         total = _link_perception(perception, config, control_hz)
         pipeline = build_perception(total, self.model, self.data, self.replay.layout, clip.skeleton, self.dt, seed)
         self.perceiver = make_perceiver(predictor, pipeline, skeleton, total.total_delay_s, self.replay,
-                                        params=predictor_params, aliases=getattr(clip, "meta", {}).get("joint_map"))
+                                        params=predictor_params, aliases=getattr(clip, "meta", {}).get("joint_map"),
+                                        runtime=predictor_runtime)
         self.lead_frames = round(total.total_delay_s * self.perceiver.fps) if config.compensate else 0
         self.ghost_frames = self.lead_frames  # the video's prediction ghost: what drives the avatar
         self.completion = TrunkCompletion(skeleton)

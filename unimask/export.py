@@ -1,0 +1,142 @@
+"""A checkpoint's network as an ONNX model, and ONNX Runtime as the predictor's inference engine.
+
+:meth:`UniMaskM.network` (everything after X_fill: embeddings, transformer, aggregation, Temporal-MLP,
+de-normalisation) is exported with torch's ONNX exporter; the fill stays in torch (ONNX has no
+cumulative maximum; it is a few per cent of a batch-1 call). ONNX Runtime runs the same arithmetic as eager torch
+with its operators fused and without Python between them: at batch 1 on one thread about 1.5x faster,
+the output equal to within 1e-6 m (``docs/results.md``, "A faster predictor").
+
+Optional: ``pip install 'unimask-sim[onnx]'`` (onnxruntime, onnx, onnxscript).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import logging
+import os
+import warnings
+from contextlib import redirect_stdout
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from unimask.checkpoints import CheckpointError
+from unimask.fileio import atomic_write
+from unimask.fill import fill_missing
+from unimask.model import UniMaskM
+from unimask.online import ModelPredictor
+
+__all__ = ["RUNTIMES", "OnnxPredictor", "cached_onnx", "export_onnx", "max_difference", "require_onnx"]
+
+RUNTIMES = ("torch", "onnxruntime")
+CACHE_ENV = "UNIMASK_CACHE_DIR"  # where exported networks are kept (default ~/.cache/unimask)
+
+
+def require_onnx() -> None:
+    """Raise ImportError with the install command when the ONNX packages are missing."""
+    missing = [name for name in ("onnxruntime", "onnx", "onnxscript") if _absent(name)]
+    if missing:
+        raise ImportError(f"the onnxruntime runtime needs {', '.join(missing)}: pip install 'unimask-sim[onnx]'")
+
+
+def _absent(module: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(module) is None
+
+
+class _Network(nn.Module):
+    def __init__(self, model: UniMaskM) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, x_fill: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+        return self.model.network(x_fill, visible)
+
+
+def export_onnx(model: UniMaskM, meta: dict, path: str | Path) -> Path:
+    """Write ``model``'s network to ``path`` (atomically), inputs ``x_fill`` (B, T, J, C) float32 (filled and
+    normalised: :func:`unimask.fill.fill_missing` of ``(x - data_mean) / data_std``) and ``visible`` (B, T, J) bool, output ``prediction`` (B, T, J, C) in
+    input units; any batch size. The checkpoint's window, frame, rates and source are in the model's
+    metadata (key ``unimask``, JSON)."""
+    require_onnx()
+    T, J, C = model.config.window, model.skeleton.num_predicted, model.config.channels
+    example = (torch.zeros(2, T, J, C), torch.ones(2, T, J, dtype=torch.bool))  # batch 2: 1 would be fixed
+    batch = torch.export.Dim("batch")
+    exporter_log = logging.getLogger("torch.onnx")
+    level = exporter_log.level
+    exporter_log.setLevel(logging.ERROR)  # it lists the torchvision operators it cannot register
+    try:  # quiet: the exporter's progress lines, deprecation warnings of its internals
+        with torch.no_grad(), redirect_stdout(io.StringIO()), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            program = torch.onnx.export(_Network(model).eval(), example, dynamo=True, verbose=False,
+                                        input_names=["x_fill", "visible"], output_names=["prediction"],
+                                        dynamic_shapes=({0: batch}, {0: batch}))
+    finally:
+        exporter_log.setLevel(level)
+    program.model.metadata_props["unimask"] = json.dumps(_portable_meta(meta))
+    return atomic_write(path, program.save)
+
+
+def _portable_meta(meta: dict) -> dict:
+    skeleton = meta.get("skeleton")
+    return {"checkpoint": Path(str(meta.get("path", ""))).name, "frame": meta.get("frame"), "fps": meta.get("fps"),
+            "t_obs": meta.get("t_obs"), "t_pred": meta.get("t_pred"), "window": meta.get("window"),
+            "skeleton": getattr(skeleton, "name", None),
+            "predicted_joints": [skeleton.joint_names[j] for j in skeleton.predicted] if skeleton else None,
+            "inputs": "x_fill: the window minus data_mean, over data_std, hidden entries filled "
+                      "(unimask.fill.fill_missing); visible: True = observed", "torch": torch.__version__}
+
+
+def cached_onnx(model: UniMaskM, meta: dict) -> Path:
+    """The ONNX export of a loaded checkpoint (``load_checkpoint``'s model and meta), made once and kept in
+    ``$UNIMASK_CACHE_DIR`` (default ``~/.cache/unimask``) under the checkpoint file's content hash and
+    torch's version: a changed checkpoint or exporter is exported again."""
+    source = Path(meta["path"])
+    digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
+    cache = Path(os.environ.get(CACHE_ENV) or Path.home() / ".cache" / "unimask") / "onnx"
+    path = cache / f"{source.stem}-{digest}-torch{torch.__version__.replace('+', '_')}.onnx"
+    return path if path.is_file() else export_onnx(model, meta, path)
+
+
+def max_difference(model: UniMaskM, onnx_path: str | Path, windows: int = 16, seed: int = 0) -> float:
+    """The largest difference between ONNX Runtime's and torch's output on ``windows`` random forecast
+    windows (the first third of the frames observed, one joint in ten hidden among them)."""
+    T, J, C = model.config.window, model.skeleton.num_predicted, model.config.channels
+    generator = torch.Generator().manual_seed(seed)
+    x = model.data_mean + model.data_std * torch.randn(windows, T, J, C, generator=generator)
+    visible = torch.rand(windows, T, J, generator=generator) > 0.1
+    visible[:, max(1, T // 3):] = False
+    with torch.inference_mode():
+        expected = model(x, visible)
+    got = OnnxPredictor(model, {"window": T, "path": str(onnx_path)}, onnx_path)(x, visible)
+    return float((got - expected).abs().max())
+
+
+class OnnxPredictor(ModelPredictor):
+    """:class:`ModelPredictor` with the network run by ONNX Runtime on as many threads as torch uses."""
+
+    name = "model-onnx"
+
+    def __init__(self, model: UniMaskM, meta: dict, onnx_path: str | Path) -> None:
+        require_onnx()
+        import onnxruntime
+
+        super().__init__(model, meta)
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads = torch.get_num_threads()
+        options.inter_op_num_threads = 1
+        options.log_severity_level = 3  # errors only
+        try:
+            self.session = onnxruntime.InferenceSession(str(onnx_path), options, providers=["CPUExecutionProvider"])
+        except Exception as err:  # onnxruntime raises its own exception types
+            raise CheckpointError(f"{onnx_path}: not an ONNX model ONNX Runtime can run ({err})") from None
+
+    def _run(self, x: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+        model = self.model
+        x_fill = fill_missing((x - model.data_mean) / model.data_std, visible)
+        out = self.session.run(None, {"x_fill": x_fill.numpy(), "visible": visible.numpy()})[0]
+        return torch.from_numpy(out)
