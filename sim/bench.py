@@ -24,39 +24,59 @@ STAGES = ("replay", "occlusion", "predictor", "plan", "physics")
 
 
 def bench_task(task: str = "handover", predictor: str = "h36m-world", steps: int = 250, warmup: int = 15,
-               runtime: str = "torch") -> dict:
+               runtime: str | tuple[str, ...] = "torch") -> dict:
     """Time ``steps`` control steps of the task's scenario (episodes of seeds 0, 1, … back to back) and
     report per-stage medians [ms]: ``replay`` (posing the human, forward kinematics), ``occlusion`` (the
     perception models, ray casts included), ``predictor``, ``plan`` (policy and IK, or the avatar's
     retargeting), ``physics`` (the control period's MuJoCo steps and the task's rules), and ``total``, the
-    median of whole steps (not the sum of the medians). ``runtime``: what runs a checkpoint's network."""
-    from sim.scenario import build_task, load_scenario
+    median of whole steps (not the sum of the medians). ``runtime``: what runs a checkpoint's network; with
+    several, each plays the same episodes and their steps alternate, so that the machine's drifting speed
+    reaches them alike (``"runtimes"`` in the result: each one's medians)."""
+    from sim.scenario import load_scenario
 
+    runtimes = (runtime,) if isinstance(runtime, str) else tuple(runtime)
     path, overrides = TASK_SCENARIOS[task]
-    scenario, _ = load_scenario(path, {**overrides, "predictor.name": predictor, "predictor.runtime": runtime})
+    players = [_Episodes(load_scenario(path, {**overrides, "predictor.name": predictor, "predictor.runtime": r})[0])
+               for r in runtimes]
     state = machine()  # before the run, so that the run itself is not counted as load
-    samples: dict[str, list[float]] = {stage: [] for stage in (*STAGES, "total")}
-    seed, current = 0, None
     for k in range(warmup + steps):
-        if current is None or current.done:
-            current, seed = _timed(build_task(scenario, seed)), seed + 1
+        for player in players:
+            player.step(record=k >= warmup)
+    first = players[0]
+    result = {"task": task, "scenario": path.name, "predictor": predictor, "runtime": runtimes[0],
+              "control_hz": first.task.control_hz, "physics_substeps": first.task.substeps, "steps": steps,
+              "episodes": first.seed, "step_ms": first.medians(),
+              "realtime_factor": round(1000.0 / first.task.control_hz / first.medians()["total"], 2),
+              "machine": {**state, "torch_threads": torch.get_num_threads()}}  # threads as the tasks set them
+    if len(players) > 1:
+        result["runtimes"] = {r: player.medians() for r, player in zip(runtimes, players)}
+    return result
+
+
+class _Episodes:
+    """A scenario's episodes of seeds 0, 1, … back to back, each step timed by stage."""
+
+    def __init__(self, scenario) -> None:
+        self.scenario, self.seed, self.task = scenario, 0, None
+        self.samples: dict[str, list[float]] = {stage: [] for stage in (*STAGES, "total")}
+
+    def step(self, record: bool) -> None:
+        from sim.scenario import build_task
+
+        if self.task is None or self.task.done:
+            self.task, self.seed = _timed(build_task(self.scenario, self.seed)), self.seed + 1
         start = time.perf_counter()
-        record = current.step()
+        outcome = self.task.step()
         total = (time.perf_counter() - start) * 1e3
-        if k >= warmup:
-            p = record.percept
-            times = current.bench_ms
-            samples["replay"].append(times["perceive"] - p.occlusion_ms - p.predictor_ms)
-            samples["occlusion"].append(p.occlusion_ms)
-            samples["predictor"].append(p.predictor_ms)
-            samples["plan"].append(record.plan_ms)
-            samples["physics"].append(times["act"])
-            samples["total"].append(total)
-    step_ms = {stage: round(float(np.median(v)), 3) for stage, v in samples.items()}
-    return {"task": task, "scenario": path.name, "predictor": predictor, "runtime": runtime, "control_hz": current.control_hz,
-            "physics_substeps": current.substeps, "steps": steps, "episodes": seed, "step_ms": step_ms,
-            "realtime_factor": round(1000.0 / current.control_hz / step_ms["total"], 2),
-            "machine": {**state, "torch_threads": torch.get_num_threads()}}  # threads as the tasks set them
+        if record:
+            p, times = outcome.percept, self.task.bench_ms
+            for stage, value in (("replay", times["perceive"] - p.occlusion_ms - p.predictor_ms),
+                                 ("occlusion", p.occlusion_ms), ("predictor", p.predictor_ms),
+                                 ("plan", outcome.plan_ms), ("physics", times["act"]), ("total", total)):
+                self.samples[stage].append(value)
+
+    def medians(self) -> dict[str, float]:
+        return {stage: round(float(np.median(v)), 3) for stage, v in self.samples.items()}
 
 
 def bench_vector(task: str = "handover", num_envs: int = 16, steps: int = 40, predictor: str = "h36m-world",

@@ -64,8 +64,9 @@ def build_parser() -> CliParser:
     be.add_argument("--predictor", default="h36m-world",
                     help="a baseline, an oracle, a shipped checkpoint name or a checkpoint file")
     be.add_argument("--steps", type=int_option(1), default=250)
-    be.add_argument("--runtime", default="torch", choices=("torch", "onnxruntime"),
-                    help="what runs a checkpoint's network (onnxruntime: pip install 'unimask-sim[onnx]')")
+    be.add_argument("--runtime", nargs="+", default=["torch"], choices=("torch", "onnxruntime"),
+                    help="what runs a checkpoint's network (onnxruntime: pip install 'unimask-sim[onnx]'); "
+                         "two: both timed on the same episodes, their steps alternating ('runtimes' in the JSON)")
     be.add_argument("--threads", type=int_option(1, 1024),
                     help="torch intra-op threads of the control loop (default 1, or $UNIMASK_SIM_TORCH_THREADS)")
     be.add_argument("--envs", type=int_option(1, 256),
@@ -200,7 +201,7 @@ def _cmd_bench(args) -> None:
         result = bench_task(args.task, args.predictor, args.steps, runtime=args.runtime)
         if args.envs:
             result["vector"] = bench_vector(args.task, args.envs, predictor=args.predictor, workers=args.workers,
-                                            runtime=args.runtime)
+                                            runtime=args.runtime[0])
         if result["machine"]["busy"]:
             print(f"unimask-sim bench: warning: other processes kept {100 * result['machine']['cpu_busy_before']:.0f} "
                   "% of the machine busy; timings are slower and noisier than on an idle machine", file=sys.stderr)

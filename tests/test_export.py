@@ -130,3 +130,13 @@ def test_missing_packages_are_named_before_any_work(monkeypatch):
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "onnxruntime" else real(name, *a))
     with pytest.raises(ValueError, match=r"needs onnxruntime: pip install 'unimask-sim\[onnx\]'"):
         PredictorConfig(runtime="onnxruntime")
+
+
+def test_bench_times_both_runtimes_on_the_same_episodes(cache_dir, tmp_path):
+    out = tmp_path / "bench.json"
+    assert sim_main(["bench", "--predictor", CHECKPOINT, "--steps", "4", "--runtime", "torch", "onnxruntime",
+                     "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert set(result["runtimes"]) == {"torch", "onnxruntime"} and result["runtime"] == "torch"
+    assert result["step_ms"] == result["runtimes"]["torch"]
+    assert all(times["predictor"] > 0 for times in result["runtimes"].values())
