@@ -91,16 +91,27 @@ def test_streamed_and_batched_as_in_the_testbed(cache_dir):
         StreamingPredictor.predict_many([streams["torch"][0], streams["onnxruntime"][0]])
 
 
-def test_unimask_export_writes_a_model_with_its_metadata(tmp_path, capsys):
+def test_the_exported_file_alone_predicts_what_torch_predicts(tmp_path, capsys):
+    """What a robot's code has: the .onnx file, its metadata and the fill; no checkpoint."""
     import onnx
+    import onnxruntime
+
+    from unimask.fill import fill_missing
 
     out = tmp_path / "model.onnx"
     assert unimask_main(["export", CHECKPOINT, "--out", str(out)]) == 0
     assert "at most" in capsys.readouterr().out
+    assert not [p for p in tmp_path.iterdir() if ".tmp" in p.name]
     meta = json.loads({p.key: p.value for p in onnx.load(str(out)).metadata_props}["unimask"])
     assert (meta["frame"], meta["t_obs"], meta["t_pred"], meta["window"]) == ("world", 10, 25, 35)
     assert len(meta["predicted_joints"]) == h36m_skeleton().num_predicted
-    assert not [p for p in tmp_path.iterdir() if ".tmp" in p.name]
+    torch_predictor = load_predictor(CHECKPOINT)
+    x, visible = _windows(torch_predictor.model, 3)
+    mean, std = torch.tensor(meta["data_mean"]), torch.tensor(meta["data_std"])
+    x_fill = fill_missing((x.float() - mean) / std, visible)
+    session = onnxruntime.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    got = session.run(None, {"x_fill": x_fill.numpy(), "visible": visible.numpy()})[0]
+    assert np.abs(got - torch_predictor(x, visible).numpy()).max() < 1e-5
 
 
 @pytest.mark.parametrize("args, message", [

@@ -77,18 +77,23 @@ def export_onnx(model: UniMaskM, meta: dict, path: str | Path) -> Path:
                                         dynamic_shapes=({0: batch}, {0: batch}))
     finally:
         exporter_log.setLevel(level)
-    program.model.metadata_props["unimask"] = json.dumps(_portable_meta(meta))
+    program.model.metadata_props["unimask"] = json.dumps(_portable_meta(model, meta))
     return atomic_write(path, program.save)
 
 
-def _portable_meta(meta: dict) -> dict:
-    skeleton = meta.get("skeleton")
+def _portable_meta(model: UniMaskM, meta: dict) -> dict:
+    """What a user of the file alone needs: the windows, the joints and the input's normalisation."""
+    skeleton = model.skeleton
     return {"checkpoint": Path(str(meta.get("path", ""))).name, "frame": meta.get("frame"), "fps": meta.get("fps"),
-            "t_obs": meta.get("t_obs"), "t_pred": meta.get("t_pred"), "window": meta.get("window"),
-            "skeleton": getattr(skeleton, "name", None),
-            "predicted_joints": [skeleton.joint_names[j] for j in skeleton.predicted] if skeleton else None,
-            "inputs": "x_fill: the window minus data_mean, over data_std, hidden entries filled "
-                      "(unimask.fill.fill_missing); visible: True = observed", "torch": torch.__version__}
+            "t_obs": meta.get("t_obs"), "t_pred": meta.get("t_pred"), "window": model.config.window,
+            "skeleton": skeleton.name, "predicted_joints": [skeleton.joint_names[j] for j in skeleton.predicted],
+            "data_mean": model.data_mean.tolist(), "data_std": model.data_std.tolist(),
+            "inputs": "x_fill: (x - data_mean) / data_std with every hidden entry filled as unimask.fill.fill_missing "
+                      "does (linear between visible frames of the joint, held before and after them, 0 for a joint "
+                      "never visible); x in metres in the skeleton's y-up frame; for the 'world' frame relative to "
+                      "the reference joint (predicted_joints[0]) in the last observed frame, as "
+                      "unimask.online.StreamingPredictor does; visible: True = observed",
+            "output": "prediction: every frame of the window, in x's units and frame", "torch": torch.__version__}
 
 
 def cached_onnx(model: UniMaskM, meta: dict) -> Path:
