@@ -1,10 +1,11 @@
 """A checkpoint's network as an ONNX model, and ONNX Runtime as the predictor's inference engine.
 
 :meth:`UniMaskM.network` (everything after X_fill: embeddings, transformer, aggregation, Temporal-MLP,
-de-normalisation) is exported with torch's ONNX exporter; the fill stays in torch (ONNX has no
-cumulative maximum; it is a few per cent of a batch-1 call). ONNX Runtime runs the same arithmetic as eager torch
-with its operators fused and without Python between them: at batch 1 on one thread about 1.5x faster,
-the output equal to within 1e-6 m (``docs/results.md``, "A faster predictor").
+de-normalisation) is exported with torch's ONNX exporter; the fill stays in torch (ONNX has no cumulative
+maximum; the fill is a few per cent of a batch-1 call). ONNX Runtime runs the same arithmetic as eager
+torch without the overhead between operators: at batch 1 on one thread 1.3-1.9x faster (no faster at
+batch 16, where the arithmetic is all), the output equal to within 1e-6 m (``docs/results.md``, "A
+faster predictor").
 
 Optional: ``pip install 'unimask-sim[onnx]'`` (onnxruntime, onnx, onnxscript).
 """
@@ -12,6 +13,7 @@ Optional: ``pip install 'unimask-sim[onnx]'`` (onnxruntime, onnx, onnxscript).
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import io
 import json
 import logging
@@ -43,8 +45,6 @@ def require_onnx() -> None:
 
 
 def _absent(module: str) -> bool:
-    import importlib.util
-
     return importlib.util.find_spec(module) is None
 
 
