@@ -151,3 +151,22 @@ def test_bench_times_both_runtimes_on_the_same_episodes(cache_dir, tmp_path):
     assert set(result["runtimes"]) == {"torch", "onnxruntime"} and result["runtime"] == "torch"
     assert result["step_ms"] == result["runtimes"]["torch"]
     assert all(times["predictor"] > 0 for times in result["runtimes"].values())
+
+
+def test_an_unwritable_cache_is_named_with_the_fix(monkeypatch, tmp_path):
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("")
+    monkeypatch.setenv(CACHE_ENV, str(blocker))  # the cache would have to be a folder under a file
+    model, meta = load_checkpoint(CHECKPOINT)
+    with pytest.raises(OSError, match=f"cannot keep the ONNX export there.*set {CACHE_ENV}"):
+        cached_onnx(model, meta)
+
+
+def test_cache_folder_follows_xdg(monkeypatch, tmp_path):
+    from unimask.export import cache_dir
+
+    monkeypatch.delenv(CACHE_ENV, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert cache_dir() == tmp_path / "unimask"
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "mine"))
+    assert cache_dir() == tmp_path / "mine"

@@ -31,7 +31,7 @@ from unimask.fill import fill_missing
 from unimask.model import UniMaskM
 from unimask.online import ModelPredictor
 
-__all__ = ["RUNTIMES", "OnnxPredictor", "cached_onnx", "export_onnx", "max_difference", "require_onnx"]
+__all__ = ["RUNTIMES", "OnnxPredictor", "cache_dir", "cached_onnx", "export_onnx", "max_difference", "require_onnx"]
 
 RUNTIMES = ("torch", "onnxruntime")
 CACHE_ENV = "UNIMASK_CACHE_DIR"  # where exported networks are kept (default ~/.cache/unimask)
@@ -96,15 +96,29 @@ def _portable_meta(model: UniMaskM, meta: dict) -> dict:
             "output": "prediction: every frame of the window, in x's units and frame", "torch": torch.__version__}
 
 
+def cache_dir() -> Path:
+    """Where exports are kept: ``$UNIMASK_CACHE_DIR``, else ``$XDG_CACHE_HOME/unimask``, else
+    ``~/.cache/unimask``."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV]).expanduser()
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache").expanduser() / "unimask"
+
+
 def cached_onnx(model: UniMaskM, meta: dict) -> Path:
     """The ONNX export of a loaded checkpoint (``load_checkpoint``'s model and meta), made once and kept in
-    ``$UNIMASK_CACHE_DIR`` (default ``~/.cache/unimask``) under the checkpoint file's content hash and
-    torch's version: a changed checkpoint or exporter is exported again."""
+    :func:`cache_dir` under the checkpoint file's content hash and torch's version: a changed checkpoint or
+    exporter is exported again."""
     source = Path(meta["path"])
     digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
-    cache = Path(os.environ.get(CACHE_ENV) or Path.home() / ".cache" / "unimask") / "onnx"
-    path = cache / f"{source.stem}-{digest}-torch{torch.__version__.replace('+', '_')}.onnx"
-    return path if path.is_file() else export_onnx(model, meta, path)
+    path = cache_dir() / "onnx" / f"{source.stem}-{digest}-torch{torch.__version__.replace('+', '_')}.onnx"
+    if path.is_file():
+        return path
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)  # before the export's 8 s
+        return export_onnx(model, meta, path)
+    except OSError as err:
+        raise OSError(f"{path.parent}: cannot keep the ONNX export there ({err.strerror or err}); set "
+                      f"{CACHE_ENV} to a folder you can write") from None
 
 
 def max_difference(model: UniMaskM, onnx_path: str | Path, windows: int = 16, seed: int = 0) -> float:
