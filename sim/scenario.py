@@ -137,7 +137,9 @@ class PredictorConfig:
         if self.name in PREDICTOR_NAMES or self.name in shipped_checkpoints():
             return
         if Path(self.name).is_file():  # read now, so a truncated or foreign file fails before any episode
-            read_checkpoint(self.name, require=MODEL_KEYS)
+            _, state = read_checkpoint(self.name, require=MODEL_KEYS)
+            if self.runtime == "onnxruntime" and "members" in state:
+                raise ValueError(f"runtime: {self.name} is an ensemble; the onnxruntime runtime takes one model")
             return
         raise ValueError(f"unknown predictor {self.name!r}; expected one of {', '.join(PREDICTOR_NAMES)}, a shipped "
                          f"checkpoint ({', '.join(shipped_checkpoints())}), a checkpoint file or a plug-in "

@@ -170,3 +170,14 @@ def test_cache_folder_follows_xdg(monkeypatch, tmp_path):
     assert cache_dir() == tmp_path / "unimask"
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "mine"))
     assert cache_dir() == tmp_path / "mine"
+
+
+def test_an_ensemble_is_refused_before_any_work(tmp_path, capsys):
+    ensemble = tmp_path / "ensemble.pt"
+    assert unimask_main(["ensemble", str(resolve_checkpoint("h36m-world")), str(resolve_checkpoint("h36m-world")),
+                         "--out", str(ensemble)]) == 0
+    assert unimask_main(["export", str(ensemble), "--out", str(tmp_path / "e.onnx")]) == 2
+    assert "an ensemble" in capsys.readouterr().err and not (tmp_path / "e.onnx").exists()
+    assert sim_main(["run", "scenarios/handover.toml", "--set", f"predictor.name={ensemble}", "--set",
+                     "predictor.runtime=onnxruntime", "--out", str(tmp_path / "run")]) == 2
+    assert "is an ensemble" in capsys.readouterr().err and not (tmp_path / "run").exists()

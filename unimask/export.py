@@ -63,6 +63,9 @@ def export_onnx(model: UniMaskM, meta: dict, path: str | Path) -> Path:
     input units; any batch size. The checkpoint's window, frame, rates and source are in the model's
     metadata (key ``unimask``, JSON)."""
     require_onnx()
+    if not isinstance(model, UniMaskM):
+        raise CheckpointError(f"{meta.get('path', 'the model')}: an ensemble ({type(model).__name__}); ONNX export "
+                              "takes one model (its members have normalisations of their own)")
     T, J, C = model.config.window, model.skeleton.num_predicted, model.config.channels
     example = (torch.zeros(2, T, J, C), torch.ones(2, T, J, dtype=torch.bool))  # batch 2: 1 would be fixed
     batch = torch.export.Dim("batch")
