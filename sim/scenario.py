@@ -41,7 +41,7 @@ from unimask.baselines import make_baseline
 from unimask.checkpoints import MODEL_KEYS, read_checkpoint, shipped_checkpoints
 from unimask.config import ConfigError, check_range, load_dataclass, load_toml
 from unimask.data.synthetic import BUILTIN_MOTIONS, Clip, make_clip
-from unimask.export import RUNTIMES, require_onnx
+from unimask.export import RUNTIMES, OnnxPredictor, require_onnx
 from unimask.skeleton import fk, h36m_skeleton, joint_map
 
 # The predictors see Human3.6M's joints (the shipped checkpoints' tree); a clip on another tree is mapped onto it.
@@ -136,13 +136,22 @@ class PredictorConfig:
             make_baseline(self.name, **self.params)  # an unknown or out-of-range parameter fails here
         if self.name in PREDICTOR_NAMES or self.name in shipped_checkpoints():
             return
+        if Path(self.name).suffix == ".onnx" and Path(self.name).is_file():  # an ONNX model: read it now
+            try:
+                require_onnx()
+            except ImportError as err:
+                raise ValueError(f"name: {self.name}: {err}") from None
+            if (frame := OnnxPredictor(self.name).meta["frame"]) != "world":
+                raise ValueError(f"name: {self.name}: the model's frame is {frame!r}; the testbed needs 'world'")
+            return
         if Path(self.name).is_file():  # read now, so a truncated or foreign file fails before any episode
             _, state = read_checkpoint(self.name, require=MODEL_KEYS)
             if self.runtime == "onnxruntime" and "members" in state:
                 raise ValueError(f"runtime: {self.name} is an ensemble; the onnxruntime runtime takes one model")
             return
         raise ValueError(f"unknown predictor {self.name!r}; expected one of {', '.join(PREDICTOR_NAMES)}, a shipped "
-                         f"checkpoint ({', '.join(shipped_checkpoints())}), a checkpoint file or a plug-in "
+                         f"checkpoint ({', '.join(shipped_checkpoints())}), a checkpoint file, an ONNX model file "
+                         "(unimask export) or a plug-in "
                          "\"module:Class\" (sim.predictors)")
 
 

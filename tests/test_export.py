@@ -181,3 +181,41 @@ def test_an_ensemble_is_refused_before_any_work(tmp_path, capsys):
     assert sim_main(["run", "scenarios/handover.toml", "--set", f"predictor.name={ensemble}", "--set",
                      "predictor.runtime=onnxruntime", "--out", str(tmp_path / "run")]) == 2
     assert "is an ensemble" in capsys.readouterr().err and not (tmp_path / "run").exists()
+
+
+def test_an_exported_file_runs_in_the_testbed_as_the_checkpoint_does(cache_dir, tmp_path):
+    """The file shipped to a robot, benchmarked in closed loop: the same episode as the checkpoint's on ONNX
+    Runtime (one graph, so the same numbers)."""
+    model_file = tmp_path / "fast.onnx"
+    assert unimask_main(["export", CHECKPOINT, "--out", str(model_file)]) == 0
+    assert isinstance(make_predictor(str(model_file), h36m_skeleton()).predictor, OnnxPredictor)
+    metrics = {}
+    for name, runtime in ((str(model_file), "torch"), (CHECKPOINT, "onnxruntime")):  # a file ignores runtime
+        out = tmp_path / runtime
+        assert sim_main(["run", "scenarios/handover.toml", "--set", f"predictor.name={name}", "--set",
+                         f"predictor.runtime={runtime}", "--set", "handover.timeout_s=3", "--out", str(out)]) == 0
+        metrics[runtime] = json.loads((out / "metrics.json").read_text())
+    assert metrics["torch"]["forecast_mm"] == metrics["onnxruntime"]["forecast_mm"]
+    assert metrics["torch"]["forecast_mm"]["400"] > 0
+
+
+def test_onnx_files_that_cannot_serve_are_named(tmp_path, capsys):
+    import onnx
+    from onnx import TensorProto, helper
+
+    garbage = tmp_path / "garbage.onnx"
+    garbage.write_bytes(b"not a model")
+    graph = helper.make_graph([helper.make_node("Identity", ["x_fill"], ["prediction"])], "bare",
+                              [helper.make_tensor_value_info("x_fill", TensorProto.FLOAT, [1, 35, 22, 3])],
+                              [helper.make_tensor_value_info("prediction", TensorProto.FLOAT, [1, 35, 22, 3])])
+    bare = tmp_path / "bare.onnx"
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), str(bare))
+    benchmark_frame = tmp_path / "forecast.onnx"
+    assert unimask_main(["export", "h36m-forecast", "--out", str(benchmark_frame)]) == 0
+    capsys.readouterr()
+    for path, message in ((garbage, "not an ONNX model ONNX Runtime can run"), (bare, "no readable 'unimask' metadata"),
+                          (benchmark_frame, "frame is 'benchmark'; the testbed needs 'world'")):
+        assert sim_main(["run", "scenarios/handover.toml", "--set", f"predictor.name={path}",
+                         "--out", str(tmp_path / "run")]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()

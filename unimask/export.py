@@ -22,6 +22,7 @@ import warnings
 from contextlib import redirect_stdout
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -30,10 +31,13 @@ from unimask.fileio import atomic_write
 from unimask.fill import fill_missing
 from unimask.model import UniMaskM
 from unimask.online import ModelPredictor
+from unimask.skeleton import Skeleton, h36m_skeleton
 
-__all__ = ["RUNTIMES", "OnnxPredictor", "cache_dir", "cached_onnx", "export_onnx", "max_difference", "require_onnx"]
+__all__ = ["METADATA_KEYS", "RUNTIMES", "OnnxPredictor", "cache_dir", "cached_onnx", "export_onnx", "max_difference",
+           "read_metadata", "require_onnx"]
 
 RUNTIMES = ("torch", "onnxruntime")
+EXPORT_FORMAT = 2  # of the metadata; part of the cache's file names
 CACHE_ENV = "UNIMASK_CACHE_DIR"  # where exported networks are kept (default ~/.cache/unimask)
 
 
@@ -89,7 +93,7 @@ def _portable_meta(model: UniMaskM, meta: dict) -> dict:
     skeleton = model.skeleton
     return {"checkpoint": Path(str(meta.get("path", ""))).name, "frame": meta.get("frame"), "fps": meta.get("fps"),
             "t_obs": meta.get("t_obs"), "t_pred": meta.get("t_pred"), "window": model.config.window,
-            "skeleton": skeleton.name, "predicted_joints": [skeleton.joint_names[j] for j in skeleton.predicted],
+            "skeleton": skeleton.to_dict(), "predicted_joints": [skeleton.joint_names[j] for j in skeleton.predicted],
             "data_mean": model.data_mean.tolist(), "data_std": model.data_std.tolist(),
             "inputs": "x_fill: (x - data_mean) / data_std with every hidden entry filled as unimask.fill.fill_missing "
                       "does (linear between visible frames of the joint, held before and after them, 0 for a joint "
@@ -109,11 +113,12 @@ def cache_dir() -> Path:
 
 def cached_onnx(model: UniMaskM, meta: dict) -> Path:
     """The ONNX export of a loaded checkpoint (``load_checkpoint``'s model and meta), made once and kept in
-    :func:`cache_dir` under the checkpoint file's content hash and torch's version: a changed checkpoint or
-    exporter is exported again."""
+    :func:`cache_dir` under the checkpoint file's content hash, the export's format and torch's version: a
+    changed checkpoint, metadata or exporter is exported again."""
     source = Path(meta["path"])
     digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
-    path = cache_dir() / "onnx" / f"{source.stem}-{digest}-torch{torch.__version__.replace('+', '_')}.onnx"
+    torch_version = torch.__version__.replace("+", "_")
+    path = cache_dir() / "onnx" / f"{source.stem}-{digest}-v{EXPORT_FORMAT}-torch{torch_version}.onnx"
     if path.is_file():
         return path
     try:
@@ -134,20 +139,24 @@ def max_difference(model: UniMaskM, onnx_path: str | Path, windows: int = 16, se
     visible[:, max(1, T // 3):] = False
     with torch.inference_mode():
         expected = model(x, visible)
-    got = OnnxPredictor(model, {"window": T, "path": str(onnx_path)}, onnx_path)(x, visible)
+    got = OnnxPredictor(onnx_path)(x, visible)
     return float((got - expected).abs().max())
 
 
+METADATA_KEYS = ("frame", "fps", "t_obs", "t_pred", "window", "skeleton", "data_mean", "data_std")
+
+
 class OnnxPredictor(ModelPredictor):
-    """:class:`ModelPredictor` with the network run by ONNX Runtime on as many threads as torch uses."""
+    """An ONNX model with :func:`export_onnx`'s inputs, output and metadata, run by ONNX Runtime on as many
+    threads as torch uses: from the file alone (an exported checkpoint, or a model of your own written to
+    the same contract). ``meta`` holds the metadata, its skeleton as a :class:`Skeleton`."""
 
     name = "model-onnx"
 
-    def __init__(self, model: UniMaskM, meta: dict, onnx_path: str | Path) -> None:
+    def __init__(self, onnx_path: str | Path) -> None:
         require_onnx()
         import onnxruntime
 
-        super().__init__(model, meta)
         options = onnxruntime.SessionOptions()
         options.intra_op_num_threads = torch.get_num_threads()
         options.inter_op_num_threads = 1
@@ -156,9 +165,40 @@ class OnnxPredictor(ModelPredictor):
             self.session = onnxruntime.InferenceSession(str(onnx_path), options, providers=["CPUExecutionProvider"])
         except Exception as err:  # onnxruntime raises its own exception types
             raise CheckpointError(f"{onnx_path}: not an ONNX model ONNX Runtime can run ({err})") from None
+        meta = read_metadata(onnx_path, self.session.get_modelmeta().custom_metadata_map)
+        super().__init__(None, meta)
+        self.checkpoint_name = Path(meta.get("checkpoint") or onnx_path).stem
+        self._mean, self._std = torch.tensor(meta["data_mean"]), torch.tensor(meta["data_std"])
 
     def _run(self, x: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
-        model = self.model
-        x_fill = fill_missing((x - model.data_mean) / model.data_std, visible)
+        x_fill = fill_missing((x - self._mean) / self._std, visible)
         out = self.session.run(None, {"x_fill": x_fill.numpy(), "visible": visible.numpy()})[0]
         return torch.from_numpy(out)
+
+
+def read_metadata(onnx_path: str | Path, metadata: dict[str, str]) -> dict:
+    """The model's ``unimask`` metadata, checked: every key of :data:`METADATA_KEYS`, the skeleton as
+    :meth:`Skeleton.to_dict` (or ``"h36m"``), the normalisation one value per channel or per joint and
+    channel. Raises CheckpointError naming the file and what is missing or malformed."""
+    try:
+        meta = json.loads(metadata["unimask"])
+    except (KeyError, json.JSONDecodeError) as err:
+        raise CheckpointError(f"{onnx_path}: no readable 'unimask' metadata ({type(err).__name__}); expected a "
+                              "model written by unimask export, or one with its metadata") from None
+    missing = [key for key in METADATA_KEYS if key not in meta]
+    if missing:
+        raise CheckpointError(f"{onnx_path}: metadata 'unimask' lacks {', '.join(missing)}")
+    try:
+        skeleton = h36m_skeleton() if meta["skeleton"] == "h36m" else Skeleton.from_dict(meta["skeleton"])
+        shape = (skeleton.num_predicted, 3)
+        for key in ("data_mean", "data_std"):
+            value = np.asarray(meta[key], dtype=np.float32)
+            if value.shape not in (shape, shape[1:]) or not np.isfinite(value).all():
+                raise ValueError(f"{key} must be finite, {shape} or {shape[1:]}; got shape {value.shape}")
+        window, t_obs, t_pred = int(meta["window"]), int(meta["t_obs"]), int(meta["t_pred"])
+        if t_obs + t_pred > window or float(meta["fps"]) <= 0:
+            raise ValueError(f"t_obs + t_pred ({t_obs} + {t_pred}) exceeds the window ({window}), or fps <= 0")
+    except (KeyError, TypeError, ValueError) as err:
+        raise CheckpointError(f"{onnx_path}: metadata 'unimask' is malformed: {err}") from None
+    return {**meta, "skeleton": skeleton, "window": window, "t_obs": t_obs, "t_pred": t_pred,
+            "fps": float(meta["fps"]), "path": str(onnx_path)}

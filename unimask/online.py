@@ -27,6 +27,8 @@ class ModelPredictor:
     """A checkpoint as a :class:`unimask.baselines.Predictor`: (x, visible) → every frame.
 
     Windows shorter than the model's are padded with hidden frames at the end; longer ones are an error.
+    ``model`` is the torch module (None for an ONNX model, :class:`unimask.export.OnnxPredictor`), ``meta``
+    the checkpoint's record (window, rates, skeleton, ...).
     """
 
     name = "model"
@@ -64,7 +66,7 @@ def load_predictor(path_or_name: str | Path, *, frame: str | None = None, skelet
     if runtime == "onnxruntime" and device == "cpu":
         from unimask.export import OnnxPredictor, cached_onnx
 
-        return OnnxPredictor(model, meta, cached_onnx(model, meta))
+        return OnnxPredictor(cached_onnx(model, meta))
     raise ValueError(f"runtime must be 'torch', or 'onnxruntime' on the CPU; got {runtime!r} on {device!r}")
 
 
@@ -139,7 +141,7 @@ class StreamingPredictor:
         """A stream of its own around a checkpoint's predictor (:func:`load_predictor`), which several
         streams may share."""
         meta = predictor.meta
-        return cls(predictor, predictor.model.skeleton.num_predicted, int(meta["t_obs"]), int(meta["t_pred"]),
+        return cls(predictor, meta["skeleton"].num_predicted, int(meta["t_obs"]), int(meta["t_pred"]),
                    meta["skeleton"].reference_position(), float(meta["fps"]))
 
     @classmethod

@@ -13,6 +13,7 @@ instant (``Percept.obs_time``) and ``future[k - 1]`` is the estimate ``k`` predi
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -21,7 +22,14 @@ from sim.human import R_WORLD_FROM_SKEL
 from sim.occlusion import Cameras, Observation, OcclusionPipeline
 from sim.predictors import OnlinePredictor, is_plugin, make_plugin
 from sim.tasks.common import BASELINES, ORACLE_NOW, ORACLES
-from unimask.online import ModelPredictor, StreamingPredictor, load_predictor, resolve_checkpoint, shipped_checkpoints
+from unimask.online import (
+    CheckpointError,
+    ModelPredictor,
+    StreamingPredictor,
+    load_predictor,
+    resolve_checkpoint,
+    shipped_checkpoints,
+)
 from unimask.skeleton import Skeleton, joint_map
 
 __all__ = ["OracleTrack", "Percept", "Perceiver", "Sensed", "make_perceiver", "make_predictor", "perceive_together"]
@@ -50,9 +58,10 @@ def make_predictor(name: str, skeleton: Skeleton, t_obs: int = 10, t_pred: int =
 
 
 def _streaming_checkpoint(name: str, skeleton: Skeleton, runtime: str = "torch") -> StreamingPredictor:
-    """A streaming predictor on a checkpoint, its model read once per process: every episode (a Gymnasium
-    env's reset, a vector env's copies) builds its own stream around the same read-only model in eval mode,
-    instead of reading and building it again (80 ms of the 300 ms a handover task took to build)."""
+    """A streaming predictor on a checkpoint (or an ONNX model: always on ONNX Runtime), its model read once
+    per process: every episode (a Gymnasium env's reset, a vector env's copies) builds its own stream around
+    the same read-only model in eval mode, instead of reading and building it again (80 ms of the 300 ms a
+    handover task took to build)."""
     path = resolve_checkpoint(name).resolve()
     stat = path.stat()  # a rewritten file has another mtime or size, and is read again
     key = (str(path), stat.st_mtime_ns, stat.st_size, skeleton.name, skeleton.joint_names, tuple(skeleton.parents),
@@ -60,8 +69,22 @@ def _streaming_checkpoint(name: str, skeleton: Skeleton, runtime: str = "torch")
     if key not in _MODELS:
         if len(_MODELS) >= 8:
             _MODELS.pop(next(iter(_MODELS)))
-        _MODELS[key] = load_predictor(path, skeleton=skeleton, frame="world", runtime=runtime)
+        _MODELS[key] = (_onnx_model(path, skeleton) if path.suffix == ".onnx"
+                        else load_predictor(path, skeleton=skeleton, frame="world", runtime=runtime))
     return StreamingPredictor.from_predictor(_MODELS[key])
+
+
+def _onnx_model(path: Path, skeleton: Skeleton) -> ModelPredictor:
+    """An ONNX model as the testbed's predictor; its metadata must say the world frame and this skeleton."""
+    from unimask.export import OnnxPredictor
+
+    predictor = OnnxPredictor(path)
+    meta = predictor.meta
+    if meta["frame"] != "world":
+        raise CheckpointError(f"{path}: the model's frame is {meta['frame']!r}; the testbed needs 'world'")
+    if diff := meta["skeleton"].same_as(skeleton):
+        raise CheckpointError(f"{path}: the model's skeleton does not match the testbed's ({diff})")
+    return predictor
 
 
 _MODELS: dict[tuple, ModelPredictor] = {}  # checkpoints' predictors read in this process (at most 8, oldest dropped)
