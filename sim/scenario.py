@@ -141,8 +141,7 @@ class PredictorConfig:
                 require_onnx()
             except ImportError as err:
                 raise ValueError(f"name: {self.name}: {err}") from None
-            if (frame := OnnxPredictor(self.name).meta["frame"]) != "world":
-                raise ValueError(f"name: {self.name}: the model's frame is {frame!r}; the testbed needs 'world'")
+            OnnxPredictor(self.name).check_use("world")
             return
         if Path(self.name).is_file():  # read now, so a truncated or foreign file fails before any episode
             _, state = read_checkpoint(self.name, require=MODEL_KEYS)

@@ -214,7 +214,7 @@ def test_onnx_files_that_cannot_serve_are_named(tmp_path, capsys):
     assert unimask_main(["export", "h36m-forecast", "--out", str(benchmark_frame)]) == 0
     capsys.readouterr()
     for path, message in ((garbage, "not an ONNX model ONNX Runtime can run"), (bare, "no readable 'unimask' metadata"),
-                          (benchmark_frame, "frame is 'benchmark'; the testbed needs 'world'")):
+                          (benchmark_frame, "frame is 'benchmark'; this use needs 'world'")):
         assert sim_main(["run", "scenarios/handover.toml", "--set", f"predictor.name={path}",
                          "--out", str(tmp_path / "run")]) == 2
         assert message in capsys.readouterr().err

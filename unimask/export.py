@@ -170,6 +170,16 @@ class OnnxPredictor(ModelPredictor):
         self.checkpoint_name = Path(meta.get("checkpoint") or onnx_path).stem
         self._mean, self._std = torch.tensor(meta["data_mean"]), torch.tensor(meta["data_std"])
 
+    def check_use(self, frame: str, skeleton: Skeleton | None = None) -> OnnxPredictor:
+        """Itself, if its metadata says ``frame`` and (given) ``skeleton``; else CheckpointError saying what
+        differs (as :func:`unimask.checkpoints.load_checkpoint` does for a checkpoint)."""
+        path, meta = self.meta["path"], self.meta
+        if meta["frame"] != frame:
+            raise CheckpointError(f"{path}: the model's frame is {meta['frame']!r}; this use needs {frame!r}")
+        if skeleton is not None and (diff := meta["skeleton"].same_as(skeleton)):
+            raise CheckpointError(f"{path}: the model's skeleton does not match the one in use ({diff})")
+        return self
+
     def _run(self, x: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
         x_fill = fill_missing((x - self._mean) / self._std, visible)
         out = self.session.run(None, {"x_fill": x_fill.numpy(), "visible": visible.numpy()})[0]

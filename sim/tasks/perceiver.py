@@ -13,7 +13,6 @@ instant (``Percept.obs_time``) and ``future[k - 1]`` is the estimate ``k`` predi
 from __future__ import annotations
 
 import time
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -22,8 +21,8 @@ from sim.human import R_WORLD_FROM_SKEL
 from sim.occlusion import Cameras, Observation, OcclusionPipeline
 from sim.predictors import OnlinePredictor, is_plugin, make_plugin
 from sim.tasks.common import BASELINES, ORACLE_NOW, ORACLES
+from unimask.export import OnnxPredictor
 from unimask.online import (
-    CheckpointError,
     ModelPredictor,
     StreamingPredictor,
     load_predictor,
@@ -69,22 +68,9 @@ def _streaming_checkpoint(name: str, skeleton: Skeleton, runtime: str = "torch")
     if key not in _MODELS:
         if len(_MODELS) >= 8:
             _MODELS.pop(next(iter(_MODELS)))
-        _MODELS[key] = (_onnx_model(path, skeleton) if path.suffix == ".onnx"
+        _MODELS[key] = (OnnxPredictor(path).check_use("world", skeleton) if path.suffix == ".onnx"
                         else load_predictor(path, skeleton=skeleton, frame="world", runtime=runtime))
     return StreamingPredictor.from_predictor(_MODELS[key])
-
-
-def _onnx_model(path: Path, skeleton: Skeleton) -> ModelPredictor:
-    """An ONNX model as the testbed's predictor; its metadata must say the world frame and this skeleton."""
-    from unimask.export import OnnxPredictor
-
-    predictor = OnnxPredictor(path)
-    meta = predictor.meta
-    if meta["frame"] != "world":
-        raise CheckpointError(f"{path}: the model's frame is {meta['frame']!r}; the testbed needs 'world'")
-    if diff := meta["skeleton"].same_as(skeleton):
-        raise CheckpointError(f"{path}: the model's skeleton does not match the testbed's ({diff})")
-    return predictor
 
 
 _MODELS: dict[tuple, ModelPredictor] = {}  # checkpoints' predictors read in this process (at most 8, oldest dropped)
