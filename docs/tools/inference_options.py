@@ -60,7 +60,7 @@ def options(model, meta: dict, example: tuple[torch.Tensor, torch.Tensor], with_
     for name in ("encoder", "decoder"):
         setattr(quantised, name, torch.ao.quantization.quantize_dynamic(getattr(quantised, name), {torch.nn.Linear},
                                                                         dtype=torch.qint8))
-    built = {"eager": model, "onnxruntime": OnnxPredictor(model, meta, cached_onnx(model, meta)),
+    built = {"eager": model, "onnxruntime": OnnxPredictor(cached_onnx(model, meta)),
              "bf16-autocast": autocast, "int8-dynamic": quantised, "export": torch.export.export(model, example).module()}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
