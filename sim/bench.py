@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sim.scenario import build_task, load_scenario
+
 __all__ = ["STAGES", "TASK_SCENARIOS", "bench_ik", "bench_task", "bench_vector"]
 
 _SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -32,8 +34,6 @@ def bench_task(task: str = "handover", predictor: str = "h36m-world", steps: int
     median of whole steps (not the sum of the medians). ``runtime``: what runs a checkpoint's network; with
     several, each plays the same episodes and their steps alternate, so that the machine's drifting speed
     reaches them alike (``"runtimes"`` in the result: each one's medians)."""
-    from sim.scenario import load_scenario
-
     runtimes = (runtime,) if isinstance(runtime, str) else tuple(runtime)
     path, overrides = TASK_SCENARIOS[task]
     players = [_Episodes(load_scenario(path, {**overrides, "predictor.name": predictor, "predictor.runtime": r})[0])
@@ -42,11 +42,11 @@ def bench_task(task: str = "handover", predictor: str = "h36m-world", steps: int
     for k in range(warmup + steps):
         for player in players:
             player.step(record=k >= warmup)
-    first = players[0]
+    first, step_ms = players[0], players[0].medians()
     result = {"task": task, "scenario": path.name, "predictor": predictor, "runtime": runtimes[0],
               "control_hz": first.task.control_hz, "physics_substeps": first.task.substeps, "steps": steps,
-              "episodes": first.seed, "step_ms": first.medians(),
-              "realtime_factor": round(1000.0 / first.task.control_hz / first.medians()["total"], 2),
+              "episodes": first.seed, "step_ms": step_ms,
+              "realtime_factor": round(1000.0 / first.task.control_hz / step_ms["total"], 2),
               "machine": {**state, "torch_threads": torch.get_num_threads()}}  # threads as the tasks set them
     if len(players) > 1:
         result["runtimes"] = {r: player.medians() for r, player in zip(runtimes, players)}
@@ -61,8 +61,6 @@ class _Episodes:
         self.samples: dict[str, list[float]] = {stage: [] for stage in (*STAGES, "total")}
 
     def step(self, record: bool) -> None:
-        from sim.scenario import build_task
-
         if self.task is None or self.task.done:
             self.task, self.seed = _timed(build_task(self.scenario, self.seed)), self.seed + 1
         start = time.perf_counter()
@@ -176,7 +174,6 @@ def bench_ik(robot: str = "panda", seeds: int = 5, human_clearance_m: float = 0.
     """Time every arm IK call of ``seeds`` default handover episodes (``scenarios/handover.toml``, oracle
     predictor, so every episode reaches and grasps): milliseconds per call (median), iterations per call
     (mean), iterations per second, and the share of calls with a collision pair in the QP."""
-    from sim.scenario import build_task, load_scenario
 
     scenario, _ = load_scenario(_HANDOVER, {"robot.name": robot, "predictor.name": "oracle",
                                             "handover.ik_human_clearance_m": human_clearance_m})

@@ -123,10 +123,7 @@ class PredictorConfig:
         if self.runtime not in RUNTIMES:
             raise ValueError(f"runtime must be one of {', '.join(map(repr, RUNTIMES))}, got {self.runtime!r}")
         if self.runtime == "onnxruntime":
-            try:
-                require_onnx()
-            except ImportError as err:
-                raise ValueError(f"runtime: {err}") from None
+            require_onnx()
         if is_plugin(self.name):
             return check_plugin_params(self.name, self.params)  # imports it: a missing class fails here
         if self.params:
@@ -137,10 +134,6 @@ class PredictorConfig:
         if self.name in PREDICTOR_NAMES or self.name in shipped_checkpoints():
             return
         if Path(self.name).suffix == ".onnx" and Path(self.name).is_file():  # an ONNX model: read it now
-            try:
-                require_onnx()
-            except ImportError as err:
-                raise ValueError(f"name: {self.name}: {err}") from None
             OnnxPredictor(self.name).check_use("world")
             return
         if Path(self.name).is_file():  # read now, so a truncated or foreign file fails before any episode

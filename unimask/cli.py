@@ -175,10 +175,7 @@ def _cmd_export(args) -> None:
 
     source = resolve_checkpoint(args.checkpoint)
     check_output_file(args.out, "--out", inputs=[source])
-    try:
-        require_onnx()
-    except ImportError as err:
-        raise UsageError(str(err)) from None
+    require_onnx()  # before the checkpoint is read
     model, meta = load_checkpoint(source)
     path = export_onnx(model, meta, args.out)
     print(f"wrote {path} (ONNX Runtime against torch on 16 forecast windows: at most "

@@ -30,10 +30,10 @@ from unimask.checkpoints import CheckpointError
 from unimask.fileio import atomic_write
 from unimask.fill import fill_missing
 from unimask.model import UniMaskM
-from unimask.online import ModelPredictor
+from unimask.model_predictor import ModelPredictor
 from unimask.skeleton import Skeleton, h36m_skeleton
 
-__all__ = ["METADATA_KEYS", "RUNTIMES", "OnnxPredictor", "cache_dir", "cached_onnx", "export_onnx", "max_difference",
+__all__ = ["METADATA_KEYS", "RUNTIMES", "OnnxPredictor", "OnnxUnavailable", "cache_dir", "cached_onnx", "export_onnx", "max_difference",
            "read_metadata", "require_onnx"]
 
 RUNTIMES = ("torch", "onnxruntime")
@@ -41,11 +41,16 @@ EXPORT_FORMAT = 2  # of the metadata; part of the cache's file names
 CACHE_ENV = "UNIMASK_CACHE_DIR"  # where exported networks are kept (default ~/.cache/unimask)
 
 
+class OnnxUnavailable(ImportError, ValueError):
+    """The ONNX packages are missing. A ValueError too, so that the commands and the scenario checks report
+    it as the user's input error it is (one line, exit status 2), with no conversion of their own."""
+
+
 def require_onnx() -> None:
-    """Raise ImportError with the install command when the ONNX packages are missing."""
+    """Raise :class:`OnnxUnavailable` with the install command when the ONNX packages are missing."""
     missing = [name for name in ("onnxruntime", "onnx", "onnxscript") if _absent(name)]
     if missing:
-        raise ImportError(f"the onnxruntime runtime needs {', '.join(missing)}: pip install 'unimask-sim[onnx]'")
+        raise OnnxUnavailable(f"the onnxruntime runtime needs {', '.join(missing)}: pip install 'unimask-sim[onnx]'")
 
 
 def _absent(module: str) -> bool:

@@ -16,44 +16,13 @@ import torch
 
 from unimask.baselines import Predictor
 from unimask.checkpoints import SHIPPED_DIR, CheckpointError, load_checkpoint, resolve_checkpoint, shipped_checkpoints
+from unimask.export import OnnxPredictor, cached_onnx
 from unimask.model import UniMaskM
+from unimask.model_predictor import ModelPredictor
 from unimask.skeleton import Skeleton
 
 __all__ = ["CheckpointError", "SHIPPED_DIR", "shipped_checkpoints", "resolve_checkpoint", "load_checkpoint",
            "ModelPredictor", "load_predictor", "Prediction", "StreamingPredictor"]
-
-
-class ModelPredictor:
-    """A checkpoint as a :class:`unimask.baselines.Predictor`: (x, visible) → every frame.
-
-    Windows shorter than the model's are padded with hidden frames at the end; longer ones are an error.
-    ``model`` is the torch module (None for an ONNX model, :class:`unimask.export.OnnxPredictor`), ``meta``
-    the checkpoint's record (window, rates, skeleton, ...).
-    """
-
-    name = "model"
-    uses_future = True
-
-    def __init__(self, model: UniMaskM, meta: dict) -> None:
-        self.model = model
-        self.meta = meta
-        self.window = int(meta["window"])
-        self.checkpoint_name = Path(meta["path"]).stem
-
-    @torch.inference_mode()  # measured 4 % faster than no_grad at batch 1 (5.3 against 5.5 ms, one thread)
-    def __call__(self, x: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
-        frames = x.shape[1]
-        if frames > self.window:
-            raise CheckpointError(f"{self.meta['path']}: window of {frames} frames exceeds the model's {self.window}")
-        if frames < self.window:
-            pad = self.window - frames
-            x = torch.cat([x, x[:, -1:].expand(-1, pad, -1, -1)], 1)
-            visible = torch.cat([visible, visible.new_zeros(visible.shape[0], pad, visible.shape[2])], 1)
-        dtype = x.dtype
-        return self._run(x.float(), visible)[:, :frames].to(dtype)
-
-    def _run(self, x: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
-        return self.model(x, visible)
 
 
 def load_predictor(path_or_name: str | Path, *, frame: str | None = None, skeleton: Skeleton | None = None,
@@ -64,8 +33,6 @@ def load_predictor(path_or_name: str | Path, *, frame: str | None = None, skelet
     if runtime == "torch":
         return ModelPredictor(model, meta)
     if runtime == "onnxruntime" and device == "cpu":
-        from unimask.export import OnnxPredictor, cached_onnx
-
         return OnnxPredictor(cached_onnx(model, meta))
     raise ValueError(f"runtime must be 'torch', or 'onnxruntime' on the CPU; got {runtime!r} on {device!r}")
 
