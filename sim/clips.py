@@ -4,6 +4,7 @@ zero-phase low-pass filter. Clips are :class:`unimask.data.synthetic.Clip` on th
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ from unimask.data.synthetic import Clip
 from unimask.rotations import expmap_to_matrix
 from unimask.skeleton import Skeleton, cmu_skeleton, fk, h36m_skeleton
 
-__all__ = ["bvh_clip", "load_cmu_clip", "load_h36m_clip", "smooth_clip"]
+__all__ = ["bvh_clip", "load_cmu_clip", "load_h36m_clip", "load_handover_take", "smooth_clip"]
 
 
 # --- Human3.6M exp-map files as clips -----------------------------------------------------------------
@@ -164,3 +165,36 @@ def smooth_clip(clip: Clip, cutoff_hz: float, order: int = 4) -> Clip:
     root_pos = sosfiltfilt(sos, clip.root_pos, axis=0, padlen=padlen)
     meta = {**clip.meta, "smooth_hz": cutoff_hz}
     return dataclasses.replace(clip, local_rot=local_rot, root_pos=root_pos, meta=meta)
+
+
+# --- Real handovers (the Dynamic Human-to-Human Handover Dataset) as clips ------------------------------
+
+
+def load_handover_take(path: str | Path, role: str) -> Clip:
+    """One person of a recorded handover take as a clip: the giver ("giver", legs in a standing pose, as they
+    are not tracked) or the receiver, fitted onto the Human3.6M tree with their own bone lengths
+    (:func:`unimask.data.dynamic_handover.fit_person`), at the take's 30 fps in the dataset's frame turned
+    y-up. ``meta`` has the fit's residual, ``"handover_point"`` (the fitted right hand's end at the recorded
+    receiver's first contact, skeleton frame [m]; every giver but one offers with the right hand),
+    ``"object_at_contact"`` (the object marker then) and ``events["contact"]`` [s]. Fits are cached in the
+    process (a sweep plays each take once per predictor)."""
+    path = Path(path)
+    return _fitted_take(str(path.resolve()), path.stat().st_mtime_ns, role)
+
+
+@functools.lru_cache(maxsize=64)
+def _fitted_take(path: str, _mtime_ns: int, role: str) -> Clip:
+    from unimask.data.dynamic_handover import KEYPOINTS, contact_frame, read_take, take_clip, to_skeleton_frame
+
+    take = read_take(path)
+    fit = take_clip(take, role)
+    contact = contact_frame(take)
+    if contact is None:  # 3 % of the normal takes: the hand never comes within the threshold; its closest frame
+        hands = take.receiver[:, [KEYPOINTS.index("hand_right"), KEYPOINTS.index("handtip_right")]]
+        contact = int(np.linalg.norm(hands - take.object_pos[:, None], axis=-1).min(axis=1).argmin())
+    hand_end = fk(fit.skeleton, fit.clip.local_rot[contact], fit.clip.root_pos[contact])[fit.skeleton.index("R_Wrist_End")]
+    meta = {**fit.clip.meta, "source": path, "role": role, "residual_mm": fit.residual_mm,
+            "residual_p95_mm": fit.residual_p95_mm, "handover_point": hand_end.tolist(),
+            "object_at_contact": to_skeleton_frame(take.object_pos[contact]).tolist()}
+    return dataclasses.replace(fit.clip, name=f"{take.name}_{role}", events={"contact": contact / take.fps},
+                               meta=meta)

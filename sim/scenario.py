@@ -67,7 +67,8 @@ class ScenarioInfo:
 
 
 RECORDED_FILES = {"h36m": "<subject>/<action>_<take>.txt", "cmu": "<split>/<action>/<action>_<n>.txt",
-                  "bvh": "<file>.bvh"}
+                  "bvh": "<file>.bvh", "dynamic_handover": "motion_normal_<n>.pkl"}
+HANDOVER_SPLITS = ("train", "val", "test", "variation")
 # BVH trees whose joints unimask.skeleton.JOINT_ALIASES maps onto Human3.6M's, told apart by joints only
 # they have.
 BVH_FAMILIES = {"cmu": ("LHipJoint", "LowerBack"), "lafan1": ("LeftToe", "Spine2"), "bandai": ("joint_Root", "UpperArm_L")}
@@ -75,7 +76,7 @@ BVH_FAMILIES = {"cmu": ("LHipJoint", "LowerBack"), "lafan1": ("LeftToe", "Spine2
 
 @dataclass(frozen=True)
 class MotionConfig:
-    source: Literal["builtin", "h36m", "cmu", "bvh"] = "builtin"
+    source: Literal["builtin", "h36m", "cmu", "bvh", "dynamic_handover"] = "builtin"
     name: str = "reach_handover"
     params: dict[str, Any] = field(default_factory=dict)
     randomize: bool = True
@@ -90,10 +91,15 @@ class MotionConfig:
     joint_map: dict[str, str] = field(default_factory=dict)
     up_axis: Literal["y", "z"] = "y"
     scale_m: float = 0.0
+    split: str = ""
 
     def __post_init__(self) -> None:
         if self.source == "builtin" and self.name not in BUILTIN_MOTIONS:
             raise ValueError(f"name {self.name!r} is not a built-in motion; expected one of {', '.join(BUILTIN_MOTIONS)}")
+        if self.source == "dynamic_handover":
+            return self._check_dynamic_handover()
+        if self.split:
+            raise ValueError("split is for source 'dynamic_handover' (the real handover takes)")
         if self.source != "builtin" and not self.file:
             raise ValueError(f"source {self.source!r} needs file = {RECORDED_FILES[self.source]!r} (relative to "
                              "--data-root)")
@@ -111,6 +117,22 @@ class MotionConfig:
         if self.smooth_hz and (self.source == "builtin" or not 0.5 <= self.smooth_hz < 12.5):
             raise ValueError(f"smooth_hz (low-pass cut-off of a recorded clip) must be 0 (off) or in 0.5 .. 12.5 [Hz] "
                              f"with a recorded source (25 fps), got {self.smooth_hz} with source {self.source!r}")
+
+
+    def _check_dynamic_handover(self) -> None:
+        if bool(self.file) == bool(self.split):
+            raise ValueError(f"source 'dynamic_handover' needs split (one of {', '.join(HANDOVER_SPLITS)}: seed k plays "
+                             f"the split's k-th take) or file = {RECORDED_FILES[self.source]!r}, not both")
+        if self.split and self.split not in HANDOVER_SPLITS:
+            raise ValueError(f"split must be one of {', '.join(HANDOVER_SPLITS)}, got {self.split!r}")
+        if self.skeleton_map or self.joint_map or self.scale_m or self.up_axis != "y":
+            raise ValueError("skeleton_map, joint_map, up_axis and scale_m are for source 'bvh'")
+        if self.start_s < 0 or not 0.5 <= self.duration_s <= 600:
+            raise ValueError(f"start_s must be >= 0 and duration_s in 0.5 .. 600 [s], got {self.start_s}, "
+                             f"{self.duration_s}")
+        if self.smooth_hz and not 0.5 <= self.smooth_hz < 15.0:
+            raise ValueError(f"smooth_hz (low-pass cut-off) must be 0 (off) or in 0.5 .. 15 [Hz] for the 30 fps takes, "
+                             f"got {self.smooth_hz}")
 
 
 @dataclass(frozen=True)
@@ -239,6 +261,8 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
         raise ConfigError(f"{source}: 'motion.source' = {scenario.motion.source!r} runs in teleop only: the "
                           "handover needs a clip on the Human3.6M tree (source 'builtin' or 'h36m'), whose hand "
                           "joints it grasps at")
+    if scenario.motion.source == "dynamic_handover":
+        _check_take_seeds(scenario, source)
     for key in scenario.sweep.grid:  # each grid key must name a real field; values are checked per cell
         section, _, name = key.partition(".")
         allowed = {f.name for f in dataclasses.fields(type(getattr(scenario, section, None)))} \
@@ -247,6 +271,21 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
             raise ConfigError(f"{source}: [sweep.grid] key {key!r} is not a scenario key; use '<section>.<key>' "
                               f"with section one of {', '.join(SECTIONS)}")
     return scenario, data
+
+
+def _check_take_seeds(scenario: Scenario, source: str) -> None:
+    """The real handover takes run in the handover tasks, and a split's seeds must name takes it has."""
+    from unimask.data.dynamic_handover import SPLITS
+
+    if scenario.scenario.task != "handover":
+        raise ConfigError(f"{source}: 'motion.source' = 'dynamic_handover' runs in task 'handover', not "
+                          f"{scenario.scenario.task!r}")
+    split = scenario.motion.split
+    last = scenario.scenario.seed + scenario.sweep.seeds - 1
+    if split and last >= len(SPLITS[split]):
+        raise ConfigError(f"{source}: seeds {scenario.scenario.seed}..{last} ('scenario.seed' + 'sweep.seeds') name "
+                          f"takes past the end of split {split!r}, which has {len(SPLITS[split])} (seed k plays its "
+                          "k-th take)")
 
 
 def scenario_toml(scenario: Scenario, seed: int | None = None, comment: str = "") -> str:
@@ -307,7 +346,51 @@ def make_motion(scenario: Scenario, seed: int, data_root: str | Path | None = No
             return make_clip(motion.name, **params)
         except (ValueError, TypeError) as err:
             raise ConfigError(f"[motion] {motion.name} with params {params}: {err}") from err
+    if motion.source == "dynamic_handover":
+        return _handover_take(scenario, seed, data_root)
     return _recorded_motion(motion, data_root)
+
+
+def _handover_take(scenario: Scenario, seed: int, data_root: str | Path | None) -> Clip:
+    """The take's giver (the human of the human-to-robot handover), fitted onto the Human3.6M tree, cut and
+    smoothed as ``[motion]`` says. The dataset's frame is kept (the giver faces +x, where the receiver was),
+    so the robot takes the receiver's side. The giver's motion ends at the recorded receiver's first contact
+    and holds that pose: what the giver's hand does afterwards is the recorded receiver pulling the object
+    away, which the robot does not do (Handover-Sim's recorded humans hold their last frame the same way)."""
+    from sim.clips import load_handover_take, smooth_clip
+
+    motion = scenario.motion
+    path = _recorded_path(motion, data_root) if motion.file else _split_take(motion.split, seed, data_root)
+    clip = load_handover_take(path, "giver")
+    if motion.smooth_hz:
+        clip = smooth_clip(clip, motion.smooth_hz)
+    first = int(round(motion.start_s * clip.fps))
+    contact = int(round(clip.events["contact"] * clip.fps))
+    last = min(contact + 1, first + int(round(motion.duration_s * clip.fps)))
+    if last - first < 2:
+        raise ConfigError(f"[motion] start_s = {motion.start_s} is past the recorded contact of {path} "
+                          f"({clip.events['contact']:.2f} s)")
+    events = {k: v - first / clip.fps for k, v in clip.events.items()}
+    return dataclasses.replace(clip, local_rot=clip.local_rot[first:last].copy(), root_pos=clip.root_pos[first:last],
+                               events=events)
+
+
+def _split_take(split: str, seed: int, data_root: str | Path | None) -> Path:
+    """Seed k of a split: the split's k-th take under ``--data-root``."""
+    from unimask.data.dynamic_handover import SPLITS
+
+    if data_root is None:
+        raise ConfigError("[motion] source 'dynamic_handover' needs --data-root, e.g. --data-root "
+                          "~/datasets/dynamic_handover/data/whole_motions (README, Datasets)")
+    names = SPLITS[split]
+    if not 0 <= seed < len(names):
+        raise ConfigError(f"[motion] split {split!r} has {len(names)} takes; seed {seed} names none (seed k plays "
+                          "the k-th take)")
+    path = Path(data_root).expanduser() / names[seed]
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such take (split {split!r}, seed {seed}); fetch the dataset as the "
+                                "README's Datasets section says")
+    return path
 
 
 def _reach_draws(seed: int, distribution: str) -> dict[str, Any]:
@@ -350,7 +433,9 @@ def _recorded_path(motion: MotionConfig, data_root: str | Path | None) -> Path:
     """The recorded file: ``file`` under ``--data-root`` (a BVH file may also be given by an absolute path)."""
     dataset, example_root = {"h36m": ("Human3.6M", "~/datasets/mocap/h3.6m/dataset"),
                              "cmu": ("CMU-Mocap", "~/datasets/mocap/cmu"),
-                             "bvh": ("BVH", "~/datasets/lafan1")}[motion.source]
+                             "bvh": ("BVH", "~/datasets/lafan1"),
+                             "dynamic_handover": ("handover take",
+                                                  "~/datasets/dynamic_handover/data/whole_motions")}[motion.source]
     file = Path(motion.file).expanduser()
     if data_root is None and not (motion.source == "bvh" and file.is_absolute()):
         raise ConfigError(f"[motion] source {motion.source!r} (file {motion.file!r}) needs --data-root, e.g. "
@@ -397,6 +482,21 @@ def facing_forward(clip: Clip, aliases: dict[str, str] | None = None) -> Clip:
     return dataclasses.replace(clip, local_rot=local, root_pos=clip.root_pos @ turn.T)
 
 
+# Where a real giver's hand end at the recorded contact is put: 0.60 m in front of the built-in robots' mount
+# (x 1.10 m), on its centre line. The object is then about 0.5 m in front of the mount at the giver's hand height
+# (about 1.2 m, 0.45 m above the table): in the Panda's reach, 0.2 m beyond its ready pose (ready_m).
+HANDOVER_POINT_XY = (0.50, 0.0)
+
+
+def giver_position(clip: Clip, offset: tuple[float, float] = (0.0, 0.0)) -> tuple[float, float]:
+    """(x, y) of the clip's origin [m] that puts its recorded handover point (``meta["handover_point"]``, skeleton
+    frame) at :data:`HANDOVER_POINT_XY`, shifted by ``offset`` ([motion] position)."""
+    from sim.human import R_WORLD_FROM_SKEL
+
+    point = R_WORLD_FROM_SKEL @ np.asarray(clip.meta["handover_point"], float)
+    return (HANDOVER_POINT_XY[0] - point[0] + offset[0], HANDOVER_POINT_XY[1] - point[1] + offset[1])
+
+
 def task_class(name: str) -> type:
     """The class implementing the task ``name`` ("handover" or "teleop"; see :class:`sim.tasks.protocol.Task`)."""
     from sim.tasks.handover import HandoverTask
@@ -411,10 +511,15 @@ def build_task(scenario: Scenario, seed: int, data_root: str | Path | None = Non
     from sim.tasks.teleop import TeleopTask
 
     clip = make_motion(scenario, seed, data_root)
-    kwargs = {"control_hz": scenario.scenario.control_hz, "human_position": scenario.motion.position, "seed": seed,
+    position = scenario.motion.position
+    if "handover_point" in clip.meta:  # a real giver: its recorded handover point in front of the robot
+        position = giver_position(clip, position)
+    kwargs = {"control_hz": scenario.scenario.control_hz, "human_position": position, "seed": seed,
               "predictor_params": dict(scenario.predictor.params), "predictor_runtime": scenario.predictor.runtime}
+    # The predictors see Human3.6M's joints with their own bone lengths, whatever the replayed human's tree and
+    # proportions (a person fitted from keypoints is on the Human3.6M tree with theirs).
+    predictor_skeleton = PREDICTOR_SKELETON
     if scenario.scenario.task == "handover":
-        return HandoverTask(clip, clip.skeleton, scenario.perception, scenario.predictor.name, scenario.handover,
+        return HandoverTask(clip, predictor_skeleton, scenario.perception, scenario.predictor.name, scenario.handover,
                             robot=scenario.robot.adapter, **kwargs)
-    predictor_skeleton = clip.skeleton if clip.skeleton.name == "h36m" else PREDICTOR_SKELETON
     return TeleopTask(clip, predictor_skeleton, scenario.perception, scenario.predictor.name, scenario.teleop, **kwargs)

@@ -179,7 +179,9 @@ def test_batched_vector_env_calls_the_model_once_per_step_and_equals_single_envs
         for k, action in enumerate([None, *actions]):
             if action is not None:
                 obs, reward, *_ = single.step(action[i])
-                assert reward == rewards[k - 1][i]
+                # Teleop's reward follows the prediction, which the batched model rounds differently from
+                # batch 1 (seen: 9e-10 apart); 1e-6 is far below any reward difference a policy could act on.
+                assert reward == pytest.approx(rewards[k - 1][i], rel=0, abs=1e-6)
             for key in obs:
                 np.testing.assert_allclose(obs[key], trace[k][key][i], atol=1e-5, rtol=0)
 

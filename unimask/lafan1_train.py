@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -156,7 +157,7 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
     out = cfg.out_dir
     # Checkpoints are read before the data, so a bad file fails in a second, not after the loading.
     init = read_initial_weights(cfg.init) if cfg.init else None
-    resumed = read_checkpoint(out / "last.pt", require=RESUME_KEYS, device=device) if resume else None
+    resumed = _resume_source(cfg, device) if resume else None
     takes, x_mean, x_std, val = _data(cfg)
     sampler = WindowSampler(takes, cfg.data.stride)
     skeleton = takes[0].skeleton
@@ -172,8 +173,11 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
     std_t = torch.as_tensor(x_std.reshape(-1, 3), dtype=torch.float32, device=device)  # (J, 3)
     history: dict[str, list] = {"step": [], "loss": [], "lr": [], "val_step": [], "val_l2p_ratio": []}
     start, best = 0, float("inf")
-    if resumed is not None:
+    if resumed is not None and "optimizer" in resumed[1]:
         start, best, history = resume_state(model, opt, None, *resumed)
+    elif resumed is not None:  # the published best weights: the optimiser's moments start afresh
+        load_initial_weights(model, *resumed)
+        start, best, history = int(resumed[1]["step"]), float(resumed[1]["best_val"]), resumed[1]["history"]
     counts = [[t.name, t.num_frames] for t in takes]
     data_desc = {"dataset": "lafan1", "init": cfg.init, "train_subjects": list(TRAIN_SUBJECTS), "train_takes": counts,
                  "train_frames": int(sum(c for _, c in counts)), "licence": LICENSE,
@@ -209,7 +213,9 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
                 history["val_step"].append(step + 1)
                 history["val_l2p_ratio"].append([round(r, 4) for r in ratios])
                 meta.update(step=step + 1, val_l2p_ratio_to_interpolation=dict(zip(map(str, VAL_TRANSITIONS), ratios)))
-                best = min(best, float(np.mean(ratios)))
+                if float(np.mean(ratios)) < best:
+                    best = float(np.mean(ratios))
+                    _save_best(cfg, checkpoint_payload(model, cfg, skeleton, {**meta, "best_val": best}))
                 save_last(step + 1)
                 # the weights at this step, without optimiser state
                 save_checkpoint(out / "final.pt", checkpoint_payload(model, cfg, skeleton, meta))
@@ -225,6 +231,26 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
     return {"best_val_mean_mm": best, "history": history, "wall_s": wall, "out": str(out),
             "rank": 0, "summary": f"L2P / interpolation on training-subject windows: {best:.3f} (mean over "
                        f"{VAL_TRANSITIONS} frames); checkpoints in {out}"}
+
+
+def _resume_source(cfg, device: str) -> tuple[Path, dict]:
+    """OUT/last.pt (weights, optimiser, history) when it exists, else the committed best weights
+    (``publish``), which a fresh machine has after a clone."""
+    last = cfg.out_dir / "last.pt"
+    if last.exists() or not cfg.publish or not Path(cfg.publish).exists():
+        return read_checkpoint(last, require=RESUME_KEYS, device=device)
+    path, state = read_checkpoint(cfg.publish, require=("model", "step", "best_val", "history"), device=device)
+    print(f"{last}: not found; resuming from the published best weights {path} (step {state['step']}), "
+          "with a fresh optimiser state")
+    return path, state
+
+
+def _save_best(cfg, payload: dict) -> None:
+    """Weights only: OUT/best.pt and, when set, the committed copy (the same path each time)."""
+    save_checkpoint(cfg.out_dir / "best.pt", payload)
+    if cfg.publish:
+        Path(cfg.publish).parent.mkdir(parents=True, exist_ok=True)
+        save_checkpoint(Path(cfg.publish), payload)
 
 
 def _optimise(cfg, model: UniMaskM, opt, sampler: WindowSampler, skeleton, std_t: torch.Tensor, step: int,

@@ -106,7 +106,9 @@ class TrainConfig:
 
     ``val_every`` steps: validate, keep best.pt, save last.pt. ``checkpoint_every_s`` [s]: also save last.pt
     when that much wall time has passed since the last save, so a killed run loses at most that much
-    (SIGINT and SIGTERM lose nothing: the step in progress is finished and saved)."""
+    (SIGINT and SIGTERM lose nothing: the step in progress is finished and saved). ``publish``: a path
+    (relative to the working directory) that also receives each new best weights-only checkpoint, to be
+    committed; ``--resume`` falls back to it when OUT/last.pt is gone (LaFAN1 runs)."""
 
     name: str = "run"
     preset: str = "tiny"
@@ -116,6 +118,7 @@ class TrainConfig:
     val_every: int = 500
     log_every: int = 50
     checkpoint_every_s: float = 300.0
+    publish: str = ""
     model: ModelConfig = field(default_factory=lambda: PRESETS["tiny"])
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)

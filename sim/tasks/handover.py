@@ -67,7 +67,8 @@ class HandoverTask:
 
     Args:
         clip: the human's motion (y-up skeleton frame), e.g. ``unimask.data.synthetic.reach_handover``.
-        skeleton: its skeleton.
+        skeleton: the predictor's skeleton: the clip's tree, or Human3.6M's joints by the same names with the
+            predictors' bone lengths (a person fitted from keypoints has their own).
         perception: the occlusion models.
         predictor: a baseline ("zero-velocity", "lsq-velocity", "kalman", ...), "oracle" (the true motion),
             "oracle-now" (the true present, held), a shipped checkpoint
@@ -98,7 +99,8 @@ class HandoverTask:
         predicted = list(skeleton.predicted)
         self._predicted_joints = {name: predicted.index(j) for name, j in self._joints.items()}
         self.object_shape, self.object_mass_kg = config.draw_object(seed)
-        scene = build_scene(robot, skeleton, clip, human_position=human_position, extend=self._add_object)
+        # The human is built on the clip's tree (its own bone lengths); the predictor sees ``skeleton``'s joints.
+        scene = build_scene(robot, clip.skeleton, clip, human_position=human_position, extend=self._add_object)
         self.model, self.data, self.replay = scene
         robot.check(self.model)
         robot.configure(self.model)
@@ -212,7 +214,7 @@ class HandoverTask:
         human replays the new clip. False, and nothing changed, when that episode needs another scene: an
         object of another shape, or a clip on another skeleton."""
         shape, mass = self.config.draw_object(seed)
-        if shape != self.object_shape or not same_tree(self.skeleton, clip.skeleton):
+        if shape != self.object_shape or not same_tree(self.clip.skeleton, clip.skeleton):
             return False
         cfg = self.config
         set_object_mass(self.model, self.data, shape, cfg.object_radius_m, cfg.object_height_m, mass)
