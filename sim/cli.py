@@ -114,12 +114,14 @@ def parse_sets(items: list[str]) -> dict:
 def _cmd_run(args) -> None:
     from sim.report import write_text
     from sim.runner import run_scenario, summary_table
-    from sim.scenario import load_scenario
+    from sim.scenario import check_seed, check_takes, load_scenario
     from sim.sweep_report import cell_name
 
     sets = parse_sets(args.set)
     scenario, _ = load_scenario(args.scenario, sets)
     seed = scenario.scenario.seed if args.seed is None else args.seed
+    check_seed(scenario, seed, "--seed")
+    check_takes(scenario, [seed], args.data_root)
     # A run with overrides gets its own default folder (named after them), never a default run's.
     out = args.out or Path("runs") / scenario.name / (cell_name(sets, seed) if sets else f"seed_{seed}")
     check_output_dir(out, "--out")
@@ -132,7 +134,7 @@ def _cmd_run(args) -> None:
 
 def _cmd_sweep(args) -> None:
     from sim.report import write_text
-    from sim.scenario import load_scenario, scenario_toml
+    from sim.scenario import check_takes, load_scenario, scenario_toml, sweep_cells
     from sim.sweep import check_resumable, run_sweep
     from sim.sweep_report import summary_markdown
 
@@ -147,6 +149,7 @@ def _cmd_sweep(args) -> None:
     out = args.out or Path("runs") / f"{scenario.name}-sweep"
     check_output_dir(out, "--out")
     check_resumable(data, str(args.scenario), out)  # before anything in it is rewritten
+    check_takes(scenario, sorted({seed for _, seed in sweep_cells(scenario)}), args.data_root)
     write_text(out / "command.txt", args.command_line + "\n")
     write_text(out / "scenario.toml", scenario_toml(scenario, comment="the sweep's scenario, --set applied; "
                                                     "each cell's own is in cells/*/seed_*/scenario.toml"))

@@ -275,17 +275,22 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
 
 def _check_take_seeds(scenario: Scenario, source: str) -> None:
     """The real handover takes run in the handover tasks, and a split's seeds must name takes it has."""
-    from unimask.data.dynamic_handover import SPLITS
-
     if scenario.scenario.task != "handover":
         raise ConfigError(f"{source}: 'motion.source' = 'dynamic_handover' runs in task 'handover', not "
                           f"{scenario.scenario.task!r}")
+    check_seed(scenario, scenario.scenario.seed + scenario.sweep.seeds - 1, source,
+               f"seeds {scenario.scenario.seed}..{scenario.scenario.seed + scenario.sweep.seeds - 1} ('scenario.seed' "
+               "+ 'sweep.seeds')")
+
+
+def check_seed(scenario: Scenario, seed: int, source: str, what: str = "") -> None:
+    """A seed the scenario can play: with the real handover takes' ``split``, seed k plays the split's k-th take."""
+    from unimask.data.dynamic_handover import SPLITS
+
     split = scenario.motion.split
-    last = scenario.scenario.seed + scenario.sweep.seeds - 1
-    if split and last >= len(SPLITS[split]):
-        raise ConfigError(f"{source}: seeds {scenario.scenario.seed}..{last} ('scenario.seed' + 'sweep.seeds') name "
-                          f"takes past the end of split {split!r}, which has {len(SPLITS[split])} (seed k plays its "
-                          "k-th take)")
+    if scenario.motion.source == "dynamic_handover" and split and not 0 <= seed < len(SPLITS[split]):
+        raise ConfigError(f"{source}: {what or f'seed {seed}'} names takes past the end of split {split!r}, which has "
+                          f"{len(SPLITS[split])} (seed k plays its k-th take)")
 
 
 def scenario_toml(scenario: Scenario, seed: int | None = None, comment: str = "") -> str:
@@ -373,6 +378,18 @@ def _handover_take(scenario: Scenario, seed: int, data_root: str | Path | None) 
     events = {k: v - first / clip.fps for k, v in clip.events.items()}
     return dataclasses.replace(clip, local_rot=clip.local_rot[first:last].copy(), root_pos=clip.root_pos[first:last],
                                events=events)
+
+
+def check_takes(scenario: Scenario, seeds: list[int], data_root: str | Path | None) -> None:
+    """Read every take the seeds will play (1 ms a take), so a missing, truncated or hostile file fails before
+    any work is done or written; nothing for the other motion sources."""
+    from unimask.data.dynamic_handover import read_take
+
+    motion = scenario.motion
+    if motion.source != "dynamic_handover":
+        return
+    for seed in seeds if motion.split else seeds[:1]:
+        read_take(_split_take(motion.split, seed, data_root) if motion.split else _recorded_path(motion, data_root))
 
 
 def _split_take(split: str, seed: int, data_root: str | Path | None) -> Path:

@@ -252,3 +252,106 @@ def test_real_takes_fit():
         contact = dh.contact_frame(take)
         assert contact is None or 0.5 < contact / take.fps < take.duration
     assert all(np.mean(r) < 15.0 for r in residuals.values()), residuals
+
+
+# --- In the testbed: a take's giver as the human of the handover -----------------------------------
+
+
+@pytest.fixture(scope="module")
+def giver_take(tmp_path_factory):
+    """A take written in the dataset's format whose giver is the built-in reach (right hand offered) and whose
+    receiver's right hand reaches the object at frame 45; in a folder of its own, as a --data-root."""
+    from unimask.data.synthetic import make_clip
+
+    reach = make_clip("reach_handover", seed=0, duration=5.0, hand="right")
+    sk = reach.skeleton
+    joints = fk(sk, reach.local_rot, reach.root_pos)
+    content = _take_dict(_keypoints_from_joints(sk, joints))
+    tip = dh.KEYPOINTS.index("handtip_right")
+    content["pose_object"] = content["pose_giver"][:, tip] + [0.2, 0.0, 0.1]
+    content["pose_receiver"][45:, tip] = content["pose_object"][45:] + [0.1, 0.0, 0.0]
+    root = tmp_path_factory.mktemp("takes")
+    _write(root / "motion_normal_810.pkl", content)
+    return root
+
+
+def _real_scenario(**motion):
+    from sim.scenario import parse_scenario
+
+    data = {"scenario": {"name": "real", "task": "handover"}, "motion": {"source": "dynamic_handover", **motion},
+            "predictor": {"name": "oracle-now"}, "handover": {"timeout_s": 3.0, "object_offset_m": 0.15}}
+    return parse_scenario(data, "real.toml")[0]
+
+
+def test_a_takes_giver_is_the_handover_human_placed_before_the_robot(giver_take):
+    from sim.runner import run_episodes
+    from sim.scenario import HANDOVER_POINT_XY, build_task
+    from sim.tasks.handover import OUTCOMES
+
+    task = build_task(_real_scenario(split="test"), 0, giver_take)  # seed 0: the test split's first take, 810
+    clip = task.clip
+    assert clip.name == "motion_normal_810_giver" and clip.events == {"contact": 45 / 30}
+    assert clip.num_frames == 46  # the giver's motion ends at the recorded contact and holds its pose
+    task.replay.set_time(clip.duration + 1.0)
+    hand_end = task.replay.joint_positions_world()[clip.skeleton.index("R_Wrist_End")]
+    np.testing.assert_allclose(hand_end[:2], HANDOVER_POINT_XY, atol=1e-6)
+    assert clip.meta["legs"].startswith("standing pose") and clip.meta["residual_mm"] < 5.0
+    [records] = run_episodes([task])
+    assert task.metrics()["outcome"] in OUTCOMES and len(records) > 0
+
+
+def test_the_same_take_by_file_and_by_split(giver_take):
+    from sim.scenario import make_motion
+
+    by_split, by_file = (make_motion(_real_scenario(**motion), 0, giver_take)
+                         for motion in ({"split": "test"}, {"file": "motion_normal_810.pkl"}))
+    np.testing.assert_array_equal(by_split.local_rot, by_file.local_rot)
+
+
+@pytest.mark.parametrize(("motion", "task", "message"), [
+    ({"split": "test", "file": "motion_normal_810.pkl"}, "handover", "needs split .* or file .*, not both"),
+    ({}, "handover", "needs split"),
+    ({"split": "holdout"}, "handover", "split must be one of train, val, test, variation"),
+    ({"split": "test", "up_axis": "z"}, "handover", "are for source 'bvh'"),
+    ({"split": "test"}, "teleop", "runs in task 'handover', not 'teleop'"),
+])
+def test_bad_real_handover_keys_are_refused_when_the_scenario_loads(motion, task, message):
+    from sim.scenario import parse_scenario
+    from unimask.config import ConfigError
+
+    data = {"scenario": {"name": "real", "task": task}, "motion": {"source": "dynamic_handover", **motion}}
+    with pytest.raises(ConfigError, match=message):
+        parse_scenario(data, "real.toml")
+
+
+def test_seeds_past_the_split_are_refused_before_any_work(tmp_path, giver_take, capsys):
+    from sim.cli import main
+    from sim.scenario import parse_scenario
+    from unimask.config import ConfigError
+
+    data = {"scenario": {"name": "real", "task": "handover", "seed": 85}, "sweep": {"seeds": 6},
+            "motion": {"source": "dynamic_handover", "split": "test"}}
+    with pytest.raises(ConfigError, match=r"seeds 85\.\.90 .* past the end of split 'test', which has 90"):
+        parse_scenario(data, "real.toml")
+    scenario = tmp_path / "real.toml"
+    scenario.write_text('[scenario]\nname = "real"\ntask = "handover"\n[motion]\nsource = "dynamic_handover"\n'
+                        'split = "test"\n')
+    out = tmp_path / "run"
+    assert main(["run", str(scenario), "--seed", "90", "--data-root", str(giver_take), "--out", str(out)]) == 2
+    assert "--seed: seed 90 names takes past the end of split 'test'" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_hostile_take_is_refused_in_one_line_before_the_run_folder(tmp_path, capsys):
+    from sim.cli import main
+
+    root = tmp_path / "takes"
+    root.mkdir()
+    _write(root / "motion_normal_810.pkl", _Hostile(os.system, "echo pwned > " + str(tmp_path / "pwned")))
+    scenario = tmp_path / "real.toml"
+    scenario.write_text('[scenario]\nname = "real"\ntask = "handover"\n[motion]\nsource = "dynamic_handover"\n'
+                        'split = "test"\n')
+    assert main(["run", str(scenario), "--data-root", str(root), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "motion_normal_810.pkl" in err[0] and "refused" in err[0]
+    assert not (tmp_path / "pwned").exists()
