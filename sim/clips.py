@@ -176,7 +176,8 @@ def load_handover_take(path: str | Path, role: str) -> Clip:
     (:func:`unimask.data.dynamic_handover.fit_person`), at the take's 30 fps in the dataset's frame turned
     y-up. ``meta`` has the fit's residual, ``"handover_point"`` (the fitted right hand's end at the recorded
     receiver's first contact, skeleton frame [m]; every giver but one offers with the right hand),
-    ``"object_at_contact"`` (the object marker then) and ``events["contact"]`` [s]. Fits are cached in the
+    ``"object_at_contact"`` (the object marker then), ``"object_start"`` (at the first frame) and
+    ``events["contact"]`` [s]. Fits are cached in the
     process (a sweep plays each take once per predictor)."""
     path = Path(path)
     return _fitted_take(str(path.resolve()), path.stat().st_mtime_ns, role)
@@ -192,9 +193,11 @@ def _fitted_take(path: str, _mtime_ns: int, role: str) -> Clip:
     if contact is None:  # 3 % of the normal takes: the hand never comes within the threshold; its closest frame
         hands = take.receiver[:, [KEYPOINTS.index("hand_right"), KEYPOINTS.index("handtip_right")]]
         contact = int(np.linalg.norm(hands - take.object_pos[:, None], axis=-1).min(axis=1).argmin())
-    hand_end = fk(fit.skeleton, fit.clip.local_rot[contact], fit.clip.root_pos[contact])[fit.skeleton.index("R_Wrist_End")]
+    joints = fk(fit.skeleton, fit.clip.local_rot[contact], fit.clip.root_pos[contact])
+    hand_end = joints[fit.skeleton.index("R_Wrist_End")]
     meta = {**fit.clip.meta, "source": path, "role": role, "residual_mm": fit.residual_mm,
             "residual_p95_mm": fit.residual_p95_mm, "handover_point": hand_end.tolist(),
-            "object_at_contact": to_skeleton_frame(take.object_pos[contact]).tolist()}
+            "object_at_contact": to_skeleton_frame(take.object_pos[contact]).tolist(),
+            "object_start": to_skeleton_frame(take.object_pos[0]).tolist()}
     return dataclasses.replace(fit.clip, name=f"{take.name}_{role}", events={"contact": contact / take.fps},
                                meta=meta)

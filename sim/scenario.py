@@ -54,7 +54,7 @@ __all__ = ["SECTIONS", "Scenario", "load_scenario", "parse_scenario", "make_moti
 @dataclass(frozen=True)
 class ScenarioInfo:
     name: str
-    task: Literal["handover", "teleop"]
+    task: Literal["handover", "handover_to_human", "teleop"]
     description: str = ""
     seed: int = 0
     control_hz: float = 25.0
@@ -257,6 +257,9 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
             raise ConfigError(f"{source}: [{section}] must be a table")
         table[name] = value
     scenario = load_dataclass(Scenario, data, source)
+    if scenario.scenario.task == "handover_to_human" and scenario.motion.source != "dynamic_handover":
+        raise ConfigError(f"{source}: task 'handover_to_human' needs 'motion.source' = 'dynamic_handover' (recorded "
+                          f"receivers), got {scenario.motion.source!r}")
     if scenario.scenario.task == "handover" and scenario.motion.source in ("cmu", "bvh"):
         raise ConfigError(f"{source}: 'motion.source' = {scenario.motion.source!r} runs in teleop only: the "
                           "handover needs a clip on the Human3.6M tree (source 'builtin' or 'h36m'), whose hand "
@@ -275,9 +278,9 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
 
 def _check_take_seeds(scenario: Scenario, source: str) -> None:
     """The real handover takes run in the handover tasks, and a split's seeds must name takes it has."""
-    if scenario.scenario.task != "handover":
-        raise ConfigError(f"{source}: 'motion.source' = 'dynamic_handover' runs in task 'handover', not "
-                          f"{scenario.scenario.task!r}")
+    if scenario.scenario.task == "teleop":
+        raise ConfigError(f"{source}: 'motion.source' = 'dynamic_handover' runs in task 'handover' (its givers) or "
+                          "'handover_to_human' (its receivers), not 'teleop'")
     check_seed(scenario, scenario.scenario.seed + scenario.sweep.seeds - 1, source,
                f"seeds {scenario.scenario.seed}..{scenario.scenario.seed + scenario.sweep.seeds - 1} ('scenario.seed' "
                "+ 'sweep.seeds')")
@@ -357,7 +360,8 @@ def make_motion(scenario: Scenario, seed: int, data_root: str | Path | None = No
 
 
 def _handover_take(scenario: Scenario, seed: int, data_root: str | Path | None) -> Clip:
-    """The take's giver (the human of the human-to-robot handover), fitted onto the Human3.6M tree, cut and
+    """The take's giver (the human of the human-to-robot handover; the receiver for ``handover_to_human``, whole),
+    fitted onto the Human3.6M tree, cut and
     smoothed as ``[motion]`` says. The dataset's frame is kept (the giver faces +x, where the receiver was),
     so the robot takes the receiver's side. The giver's motion ends at the recorded receiver's first contact
     and holds that pose: what the giver's hand does afterwards is the recorded receiver pulling the object
@@ -366,12 +370,13 @@ def _handover_take(scenario: Scenario, seed: int, data_root: str | Path | None) 
 
     motion = scenario.motion
     path = _recorded_path(motion, data_root) if motion.file else _split_take(motion.split, seed, data_root)
-    clip = load_handover_take(path, "giver")
+    giver = scenario.scenario.task == "handover"
+    clip = load_handover_take(path, "giver" if giver else "receiver")
     if motion.smooth_hz:
         clip = smooth_clip(clip, motion.smooth_hz)
     first = int(round(motion.start_s * clip.fps))
     contact = int(round(clip.events["contact"] * clip.fps))
-    last = min(contact + 1, first + int(round(motion.duration_s * clip.fps)))
+    last = min(contact + 1 if giver else clip.num_frames, first + int(round(motion.duration_s * clip.fps)))
     if last - first < 2:
         raise ConfigError(f"[motion] start_s = {motion.start_s} is past the recorded contact of {path} "
                           f"({clip.events['contact']:.2f} s)")
@@ -514,21 +519,44 @@ def giver_position(clip: Clip, offset: tuple[float, float] = (0.0, 0.0)) -> tupl
     return (HANDOVER_POINT_XY[0] - point[0] + offset[0], HANDOVER_POINT_XY[1] - point[1] + offset[1])
 
 
+# Robot-to-human: the recorded object's first position is put at the built-in robots' ready pose (0.30 m in
+# front of the mount at x 1.10 m), where the robot holds the object out; the take is turned by 180 deg, so the
+# receiver walks in from -x towards the robot, as towards the giver.
+RECEIVER_OBJECT_XY = (0.80, 0.0)
+
+
+def receiver_position(clip: Clip, offset: tuple[float, float] = (0.0, 0.0)) -> tuple[float, float]:
+    """(x, y) of a receiver clip's origin [m], turned 180 deg, that puts the take's first object position
+    (``meta["object_start"]``) at :data:`RECEIVER_OBJECT_XY`, shifted by ``offset`` ([motion] position)."""
+    from sim.human import R_WORLD_FROM_SKEL
+
+    point = R_WORLD_FROM_SKEL @ np.asarray(clip.meta["object_start"], float)
+    return (RECEIVER_OBJECT_XY[0] + point[0] + offset[0], RECEIVER_OBJECT_XY[1] + point[1] + offset[1])
+
+
 def task_class(name: str) -> type:
     """The class implementing the task ``name`` ("handover" or "teleop"; see :class:`sim.tasks.protocol.Task`)."""
     from sim.tasks.handover import HandoverTask
+    from sim.tasks.handover_to_human import HandoverToHumanTask
     from sim.tasks.teleop import TeleopTask
 
-    return {"handover": HandoverTask, "teleop": TeleopTask}[name]
+    return {"handover": HandoverTask, "handover_to_human": HandoverToHumanTask, "teleop": TeleopTask}[name]
 
 
 def build_task(scenario: Scenario, seed: int, data_root: str | Path | None = None):
     """The scenario's task object (HandoverTask or TeleopTask) for ``seed``."""
     from sim.tasks.handover import HandoverTask
+    from sim.tasks.handover_to_human import HandoverToHumanTask
     from sim.tasks.teleop import TeleopTask
 
     clip = make_motion(scenario, seed, data_root)
     position = scenario.motion.position
+    if scenario.scenario.task == "handover_to_human":
+        return HandoverToHumanTask(clip, PREDICTOR_SKELETON, scenario.perception, scenario.predictor.name,
+                                   scenario.handover, robot=scenario.robot.adapter, control_hz=scenario.scenario.control_hz,
+                                   human_position=receiver_position(clip, position), human_yaw_deg=180.0,
+                                   robot_faces=(0.0, 0.0), seed=seed, predictor_params=dict(scenario.predictor.params),
+                                   predictor_runtime=scenario.predictor.runtime)
     if "handover_point" in clip.meta:  # a real giver: its recorded handover point in front of the robot
         position = giver_position(clip, position)
     kwargs = {"control_hz": scenario.scenario.control_hz, "human_position": position, "seed": seed,

@@ -313,7 +313,7 @@ def test_the_same_take_by_file_and_by_split(giver_take):
     ({}, "handover", "needs split"),
     ({"split": "holdout"}, "handover", "split must be one of train, val, test, variation"),
     ({"split": "test", "up_axis": "z"}, "handover", "are for source 'bvh'"),
-    ({"split": "test"}, "teleop", "runs in task 'handover', not 'teleop'"),
+    ({"split": "test"}, "teleop", "runs in task 'handover' .* or 'handover_to_human' .*, not 'teleop'"),
 ])
 def test_bad_real_handover_keys_are_refused_when_the_scenario_loads(motion, task, message):
     from sim.scenario import parse_scenario
@@ -355,3 +355,66 @@ def test_a_hostile_take_is_refused_in_one_line_before_the_run_folder(tmp_path, c
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "motion_normal_810.pkl" in err[0] and "refused" in err[0]
     assert not (tmp_path / "pwned").exists()
+
+
+# --- Robot-to-human: a take's receiver walks in and takes the object --------------------------------
+
+
+def _receiver_task(root, **handover):
+    from sim.scenario import build_task, parse_scenario
+
+    data = {"scenario": {"name": "to_human", "task": "handover_to_human"},
+            "motion": {"source": "dynamic_handover", "split": "test"}, "predictor": {"name": "oracle"},
+            "handover": {"object_offset_m": 0.15, **handover}}
+    return build_task(parse_scenario(data, "to_human.toml")[0], 0, root)
+
+
+def test_the_robot_holds_the_object_where_the_giver_held_it_first(giver_take):
+    from sim.human import R_WORLD_FROM_SKEL
+    from sim.scenario import RECEIVER_OBJECT_XY
+    from sim.tasks.handover_to_human import HandoverToHumanTask
+
+    task = _receiver_task(giver_take)
+    assert isinstance(task, HandoverToHumanTask) and task.clip.name == "motion_normal_810_receiver"
+    assert task.clip.num_frames == 125  # the receiver's whole take (the 5 s reach at 25 fps, written as 30 Hz)
+    task.perceive()
+    np.testing.assert_allclose(task.object_true, task.data.site(task.robot.ee_site).xpos, atol=2e-3)
+    turn = np.diag([-1.0, -1.0, 1.0])  # the take turned by 180 deg: the receiver walks in from -x
+    start = task.replay.position_world + turn @ R_WORLD_FROM_SKEL @ np.asarray(task.clip.meta["object_start"])
+    np.testing.assert_allclose(start[:2], RECEIVER_OBJECT_XY, atol=1e-9)
+
+
+def test_the_hand_on_the_object_takes_it_and_success_follows_without_contact(giver_take, monkeypatch):
+    task = _receiver_task(giver_take, after_take_s=0.2)
+    monkeypatch.setattr(task, "object_point", lambda joints, index: task.data.xpos[task._object_body].copy())
+    while not task.done:  # the receiving hand's holding point is wherever the object is: taken at once
+        task.step()
+    assert task.outcome == "success" and task.take_time == pytest.approx(task.dt)
+    assert task.metrics()["time_to_transfer_s"] == pytest.approx(task.dt)
+
+
+def test_a_hand_that_passes_where_the_object_is_not_is_missed(giver_take, monkeypatch):
+    task = _receiver_task(giver_take)
+    far = np.array([5.0, 5.0, 1.0])
+    monkeypatch.setattr(task, "object_point", lambda joints, index: far)
+    while not task.done:
+        task.step()
+    metrics = task.metrics()
+    assert metrics["outcome"] == "missed" and metrics["time_to_transfer_s"] is None
+    assert metrics["time_to_transfer_restricted_s"] == pytest.approx(task.clip.duration, abs=task.dt)
+    assert metrics["miss_distance_m"] > 3.0
+
+
+def test_the_receiving_hand_may_touch_the_gripper_nothing_else_may(giver_take):
+    task = _receiver_task(giver_take)
+    assert task._is_hand_on_gripper(("human/right_arm/R_Wrist_End", "left_finger_pad"))
+    assert not task._is_hand_on_gripper(("human/right_arm/RightForeArm", "left_finger_pad"))
+    assert not task._is_hand_on_gripper(("human/right_arm/R_Wrist_End", "link4_c"))
+
+
+def test_the_robot_to_human_task_needs_recorded_receivers():
+    from sim.scenario import parse_scenario
+    from unimask.config import ConfigError
+
+    with pytest.raises(ConfigError, match="'handover_to_human' needs 'motion.source' = 'dynamic_handover'"):
+        parse_scenario({"scenario": {"name": "x", "task": "handover_to_human"}}, "x.toml")

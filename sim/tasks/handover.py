@@ -80,6 +80,8 @@ class HandoverTask:
         predictor_params: the baseline predictor's parameters (e.g. ``{"window": 6}`` for lsq-velocity).
         predictor_runtime: what runs a checkpoint's network: "torch" or "onnxruntime" (:mod:`unimask.export`).
         robot: the manipulator and the names of its parts (:class:`sim.assets.RobotAdapter`).
+        human_yaw_deg: the clip's placement heading about +z [deg].
+        robot_faces: (x, y) the robot's ready pose and goal are laid out towards [m]; default ``human_position``.
     """
 
     sweep_plot_keys = (("success_rate", "success_rate"), ("time_to_handover_rmst_s", "time_to_handover_rmst"),
@@ -89,7 +91,8 @@ class HandoverTask:
                  predictor: str = "h36m-world", config: HandoverConfig | None = None, *,
                  control_hz: float = 25.0, human_position: tuple[float, float] = (0.0, 0.0), seed: int = 0,
                  predictor_params: dict | None = None, robot: RobotAdapter = PANDA,
-                 predictor_runtime: str = "torch") -> None:
+                 predictor_runtime: str = "torch", human_yaw_deg: float = 0.0,
+                 robot_faces: tuple[float, float] | None = None) -> None:
         perception, config = perception or PerceptionConfig(), config or HandoverConfig()
         self.robot = robot
         self.config, self.clip, self.skeleton, self.control_hz = config, clip, skeleton, control_hz
@@ -100,7 +103,8 @@ class HandoverTask:
         self._predicted_joints = {name: predicted.index(j) for name, j in self._joints.items()}
         self.object_shape, self.object_mass_kg = config.draw_object(seed)
         # The human is built on the clip's tree (its own bone lengths); the predictor sees ``skeleton``'s joints.
-        scene = build_scene(robot, clip.skeleton, clip, human_position=human_position, extend=self._add_object)
+        scene = build_scene(robot, clip.skeleton, clip, human_position=human_position, human_yaw_deg=human_yaw_deg,
+                            extend=self._add_object)
         self.model, self.data, self.replay = scene
         robot.check(self.model)
         robot.configure(self.model)
@@ -123,7 +127,7 @@ class HandoverTask:
         self.safety = SafetyMonitor(self.model, self.data, self.robot_geoms, human_geoms, self.dt, config.ssm)
         self._chest = predicted.index(skeleton.index("Spine1"))
         base = self.model.body(robot.base_body).pos
-        self._human_xy = np.asarray(human_position, float)
+        self._human_xy = np.asarray(human_position if robot_faces is None else robot_faces, float)
         towards = np.append(self._human_xy - self._robot_base_xy, 0.0)
         towards /= max(np.linalg.norm(towards), 1e-9)
         left = np.cross(_UP, towards)

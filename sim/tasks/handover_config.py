@@ -53,6 +53,15 @@ class HandoverConfig:
         ik_table_clearance_m: the same between every moving robot geom and the table; 0 switches it off [m].
         policy: the robot's policy: "" for the built-in, or "package.module:Class" for your own (the protocol:
             :mod:`sim.tasks.handover_policy`).
+        take_distance_m: robot-to-human: the receiver's hand is on the object when the object's centre is this
+            near where that hand holds an object (``object_offset_m`` beyond its end) [m].
+        take_s: robot-to-human: the hand on the object this long takes it (the robot lets go) [s]; the default,
+            one control period, lets the receiver take it in passing, as the dataset's receivers do (their hands
+            move at about 1.5 m/s at contact).
+        after_take_s: robot-to-human: success once the receiver has held the object this long with no robot
+            contact [s].
+        reach_m: robot-to-human: the built-in policy brings the object only to points this near the robot's
+            base (its workspace) [m].
     """
 
     hand: Literal["right", "left"] = "right"
@@ -83,6 +92,10 @@ class HandoverConfig:
     ik_human_clearance_m: float = 0.05
     ik_table_clearance_m: float = 0.01
     policy: str = ""
+    take_distance_m: float = 0.10
+    take_s: float = 0.04
+    after_take_s: float = 1.0
+    reach_m: float = 0.80
 
     def draw_object(self, seed: int) -> tuple[str, float]:
         """The object of episode ``seed``: its shape ("random" drawn first) and its mass [kg]."""
@@ -110,4 +123,6 @@ class HandoverConfig:
                             "object_height_m": (0.02, 0.5, "[m]"), "object_mass_kg": (0.001, 5.0, "[kg]"),
                             "goal_m": (-1.0, 1.0, "[m]"), "goal_tolerance_m": (0.005, 0.5, "[m]"),
                             "goal_hold_s": (0.0, 5.0, "[s]"), "ready_m": (0.0, 1.0, "[m]"),
-                            "ik_human_clearance_m": (0.0, 0.5, "[m]"), "ik_table_clearance_m": (0.0, 0.5, "[m]")})
+                            "ik_human_clearance_m": (0.0, 0.5, "[m]"), "ik_table_clearance_m": (0.0, 0.5, "[m]"),
+                            "take_distance_m": (0.01, 0.5, "[m]"), "take_s": (0.0, 2.0, "[s]"),
+                            "after_take_s": (0.0, 5.0, "[s]"), "reach_m": (0.2, 1.5, "[m]")})

@@ -1,0 +1,188 @@
+"""Robot-to-human handover: the robot holds the object out, a recorded receiver walks in and takes it.
+
+The scene, the object, the perception, the predictor, the safety metrics and the statistics are the
+human-to-robot handover's (:mod:`sim.tasks.handover`); what differs is who holds the object first and the
+success rule. The setting is the Dynamic Human-to-Human Handover Dataset's own: the receiver walks in at
+about 0.84 m/s and takes the object without stopping, so the robot must bring it to where the hand will be.
+
+Rules (``[handover]`` keys):
+
+- The robot holds the object at its gripper from the start (welded there, as the human's grip is in the
+  other direction) and moves it where its policy says, within ``max_speed_mps``.
+- The receiver's hand is on the object while the object's centre is within ``take_distance_m`` of where that
+  hand holds an object (``object_offset_m`` beyond the hand's end, along the hand: :meth:`object_point`).
+  On it for ``take_s`` takes the object: the robot lets go, the object follows the hand (``time_to_transfer_s``).
+- Success: the object taken, then ``after_take_s`` with no robot contact.
+- Failures: "contact" (any robot geom touches the human's body, before or after the transfer, except the
+  receiving hand touching the gripper that holds the object out, which is part of taking it and counted as
+  ``hand_gripper_contact_steps``), "missed" (the
+  receiver's recorded take ends, or ``timeout_s`` passes, with the object not taken: the replayed hand passed
+  where the object was not). The replayed receiver does not react to the robot, as in Handover-Sim: it reaches
+  where the recorded object was coming from, and walks on.
+- Reported: ``miss_distance_m`` (the closest the object's centre came to the receiving hand's holding point),
+  the safety metrics, and the predictors' open-loop error.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from sim.safety import subtree_geoms
+from sim.tasks.handover import HandoverTask
+from sim.tasks.handover_metrics import HandoverStep, _joint_speed_summary, _round
+from sim.tasks.handover_object import robot_human_contacts
+from sim.tasks.perceiver import Percept
+
+__all__ = ["GivingPolicy", "HandoverToHumanTask", "OUTCOMES_TO_HUMAN"]
+
+OUTCOMES_TO_HUMAN = ("success", "contact", "missed")
+
+
+class GivingPolicy:
+    """The built-in robot-to-human policy: "wait" holding the object at the ready pose until the receiving
+    hand (now, or anticipating, in the forecast up to ``lookahead_s``) comes within ``reach_m`` of the base;
+    "bring" the object to the meeting point (:meth:`HandoverToHumanTask.meeting_point`); "retreat" to the
+    ready pose once the receiver has it."""
+
+    def __init__(self, task) -> None:
+        self.task = task
+        self.reset()
+
+    def reset(self) -> None:
+        self.phase = "wait"
+
+    def __call__(self, percept: Percept, ee: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
+        task = self.task
+        _, quat = task.approach_rotation(task.ready_position)
+        if task.taken:
+            self.phase = "retreat"
+            return task.ready_position, quat, "open"
+        meeting = task.meeting_point(percept)
+        self.phase = "wait" if meeting is None else "bring"
+        return (task.ready_position if meeting is None else meeting), quat, "open"
+
+
+class HandoverToHumanTask(HandoverTask):
+    """One robot-to-human handover at a time; the arguments are :class:`HandoverTask`'s, with the receiver's
+    clip as ``clip`` (the built-in policy is :class:`GivingPolicy`; ``[handover] policy`` names your own)."""
+
+    sweep_plot_keys = (("success_rate", "success_rate"), ("time_to_transfer_restricted_s_mean", "time_to_transfer"),
+                       ("forecast_mm.400_mean", "forecast_mm.400"))
+
+    def __init__(self, *args, **kwargs) -> None:
+        config = kwargs.get("config") or (args[4] if len(args) > 4 else None)
+        self._own_policy = config is not None and bool(config.policy)
+        super().__init__(*args, **kwargs)
+        if not self._own_policy:
+            self.policy = GivingPolicy(self)
+        side = self.config.hand.capitalize()
+        self._hand_bodies = {f"{side}Hand", f"{side}HandThumb", f"{side}HandThumb_Site", f"{side[0]}_Wrist_End",
+                             f"{side[0]}_Wrist_End_Site"}
+        ee_body = self.model.body(int(self.model.site_bodyid[self.model.site(self.robot.ee_site).id])).name
+        self._gripper_geoms = {self.model.geom(g).name for g in subtree_geoms(self.model, ee_body)}
+
+    @property
+    def steps_total(self) -> int:
+        """The most control steps an episode takes: the take's end or the timeout, whichever is first."""
+        return int(round(min(self.config.timeout_s, self.clip.duration) * self.control_hz))
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self.taken, self.take_time, self._near_s = False, None, 0.0
+        self.hand_gripper_contact_steps = 0
+        self.min_miss_distance = np.inf
+        self._hold_at_gripper()
+        mujoco.mj_forward(self.model, self.data)
+
+    def _hold_at_gripper(self) -> None:
+        """The object's holder at the gripper's grasp point (the robot holds the object there)."""
+        ee = self.data.site(self.robot.ee_site).xpos.copy()
+        self.data.mocap_pos[self._holder] = ee
+        self.data.mocap_quat[self._holder] = self._facing_robot(ee)
+        self.data.qpos[self._object_qadr:self._object_qadr + 3] = ee
+
+    def _is_hand_on_gripper(self, pair: tuple[str, str]) -> bool:
+        """The receiving hand on the gripper that holds the object out: part of taking it, not a collision."""
+        human, robot = pair
+        return human.rsplit("/", 1)[-1] in self._hand_bodies and robot in self._gripper_geoms
+
+    def meeting_point(self, percept: Percept) -> np.ndarray | None:
+        """Where to bring the object (world [m]), or None to wait: of the receiving hand's holding points now
+        and (anticipating) in the forecast up to ``lookahead_s``, those within ``reach_m`` of the base; the first
+        the object can reach at ``max_speed_mps`` by that frame's time (an interception), else the last of them
+        (head towards where the hand is going). Without anticipation: the hand's point now, when in reach."""
+        cfg = self.config
+        frames = [percept.now] + (list(percept.future[: self.lookahead_frames]) if cfg.anticipation else [])
+        base = self.data.body(self.robot.base_body).xpos
+        in_reach = [(k, p) for k, p in enumerate(self.object_point(f, self._predicted_joints) for f in frames)
+                    if np.linalg.norm(p - base) <= cfg.reach_m]
+        for k, point in in_reach:
+            if np.linalg.norm(point - self._setpoint) <= cfg.max_speed_mps * k / self.perceiver.fps + cfg.take_distance_m:
+                return point
+        return in_reach[-1][1] if in_reach else None
+
+    def sense(self):
+        t = self.step_index * self.dt
+        self.replay.set_time(t)
+        truth = self.replay.joint_positions_world()
+        self._hand_point = self.object_point(truth, self._joints)  # where the receiving hand holds an object
+        if self.taken:  # the receiver has it
+            self.data.mocap_pos[self._holder] = self._hand_point
+        else:
+            self._hold_at_gripper()
+        self._object_true = self.data.xpos[self._object_body].copy()
+        return self.perceiver.sense(t, truth)
+
+    def step(self, percept: Percept | None = None) -> HandoverStep:
+        record = super().step(percept)
+        return record._replace(human_holds=self.taken)
+
+    def _apply_rules(self, t: float) -> None:
+        cfg = self.config
+        self.safety.update()
+        self.peak_joint_speed = np.maximum(self.peak_joint_speed, np.abs(self.data.qvel[self.arm.arm_dofs]))
+        touching = robot_human_contacts(self.model, self.data)
+        contacts = [pair for pair in touching if not self._is_hand_on_gripper(pair)]
+        self.hand_gripper_contact_steps += len(contacts) < len(touching)
+        self._human_contact_count = len(contacts)
+        if contacts:
+            self.contact_steps += 1
+            self.first_contact = self.first_contact or contacts[0]
+            return self._finish("contact")
+        if not self.taken:
+            miss = float(np.linalg.norm(self.data.xpos[self._object_body] - self._hand_point))
+            self.min_miss_distance = min(self.min_miss_distance, miss)
+            self._near_s = self._near_s + self.dt if miss <= cfg.take_distance_m else 0.0
+            if self._near_s >= cfg.take_s - 1e-9:
+                self.taken, self.take_time = True, t
+        elif t >= self.take_time + cfg.after_take_s - 1e-9:
+            return self._finish("success")
+        if t >= self.steps_total * self.dt - 1e-9:
+            self._finish("success" if self.taken else "missed")
+
+    def metrics(self) -> dict:
+        """The episode's metrics (deterministic for a seed)."""
+        limit = self.steps_total * self.dt
+        return {
+            "robot": self.robot.robot,
+            "policy": self.config.policy or "built-in",
+            "outcome": self.outcome or "running",
+            "success": self.outcome == "success",
+            "object_shape": self.object_shape,
+            "object_mass_kg": _round(self.object_mass_kg),
+            "time_to_transfer_s": _round(self.take_time),
+            # A failure counts as the episode's limit, so that every episode has a value (censored).
+            "time_to_transfer_restricted_s": _round(self.take_time if self.outcome == "success" else limit),
+            "contact_before_s": _round(self.clip.events.get("contact")),
+            "miss_distance_m": _round(self.min_miss_distance if np.isfinite(self.min_miss_distance) else None),
+            **self.safety.summary(),
+            **_joint_speed_summary(self),
+            "ik_collision_engaged_steps": self.ik_collision_steps,
+            "robot_human_contact_steps": self.contact_steps,
+            "hand_gripper_contact_steps": self.hand_gripper_contact_steps,
+            "first_contact": list(self.first_contact) if self.first_contact else None,
+            "steps": self.step_index,
+            "episode_s": _round(self.step_index * self.dt),
+            **self.log.summary(),
+        }
