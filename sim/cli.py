@@ -165,7 +165,8 @@ def _cmd_sweep(args) -> None:
     print(f"wrote {out}/episodes.csv, summary.csv, sweep.png ({len(summary)} grid points)")
 
 
-_COMPARE_DEFAULT = ("success", "time_to_handover_restricted_s", "min_robot_human_distance_m", "forecast_mm.400",
+_COMPARE_DEFAULT = ("success", "time_to_handover_restricted_s", "time_to_transfer_restricted_s", "miss_distance_m",
+                    "min_robot_human_distance_m", "forecast_mm.400",
                     "tracking_error_mean_m", "tracking_error_root_relative_mean_m")
 
 

@@ -23,16 +23,23 @@ from unimask.fileio import atomic_write
 __all__ = ["versions", "write_json", "write_csv", "write_text", "save_figure", "VideoWriter"]
 
 
+# The installed distributions whose versions decide a run's numbers (physics, IK and its QP solver, the model,
+# the arithmetic, the statistics, the environment API, the exported runtime when present).
+_VERSIONED = ("unimask-sim", "mujoco", "mink", "daqp", "torch", "numpy", "scipy", "gymnasium", "onnxruntime")
+
+
 def versions() -> dict[str, str]:
-    """Versions of the packages that decide a run's numbers."""
-    import mink
-    import mujoco
-    import torch
+    """Versions of the packages that decide a run's numbers, from their installed metadata (mink, for one,
+    has no ``__version__``); a package that is not installed is left out."""
+    from importlib.metadata import PackageNotFoundError, version
 
-    import unimask
-
-    return {"unimask_sim": unimask.__version__, "mujoco": mujoco.__version__, "mink": getattr(mink, "__version__", "?"),
-            "torch": torch.__version__, "numpy": np.__version__, "python": platform.python_version()}
+    found = {"python": platform.python_version()}
+    for name in _VERSIONED:
+        try:
+            found[name.replace("-", "_")] = version(name)
+        except PackageNotFoundError:
+            continue
+    return found
 
 
 def _atomic_write(path: Path, write) -> None:

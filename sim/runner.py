@@ -166,16 +166,22 @@ def _mm_to_m(value: float) -> float | str:
 # --- summary ---------------------------------------------------------------------------------------------
 
 
+_SUMMARY_KEYS = {
+    "handover": ("outcome", "object_shape", "object_mass_kg", "time_to_handover_s", "time_to_goal_s",
+                 "min_robot_human_distance_m", "max_robot_speed_near_human_mps", "ssm_violation_s",
+                 "pre_approach_object_contact_steps", "episode_s"),
+    "handover_to_human": ("outcome", "time_to_transfer_s", "miss_distance_m", "min_robot_human_distance_m",
+                          "max_robot_speed_near_human_mps", "ssm_violation_s", "hand_gripper_contact_steps",
+                          "episode_s"),
+    "teleop": ("tracking_error_mean_m", "tracking_error_p95_m", "tracking_error_root_relative_mean_m",
+               "tracking_error_root_relative_p95_m", "residual_lag_s", "latency_s", "warmup_s", "episode_s"),
+}
+
+
 def summary_table(metrics: dict) -> str:
     """A few lines that say how the run went."""
     lines = [f"{metrics['scenario']} · task {metrics['task']} · seed {metrics['seed']} · predictor {metrics['predictor']}"]
-    if metrics["task"] == "handover":
-        keys = ("outcome", "object_shape", "object_mass_kg", "time_to_handover_s", "time_to_goal_s",
-                "min_robot_human_distance_m", "max_robot_speed_near_human_mps", "ssm_violation_s",
-                "pre_approach_object_contact_steps", "episode_s")
-    else:
-        keys = ("tracking_error_mean_m", "tracking_error_p95_m", "tracking_error_root_relative_mean_m",
-                "tracking_error_root_relative_p95_m", "residual_lag_s", "latency_s", "warmup_s", "episode_s")
+    keys = _SUMMARY_KEYS[metrics["task"]]
     def show(value):
         return f"{value:.4g}" if isinstance(value, float) else value
 

@@ -25,8 +25,9 @@ from sim.report import write_csv
 from sim.scenario import SECTIONS, Scenario, sweep_cells, task_class
 from sim.stats import censored_times, mean_ci, paired_diff, wilson_ci
 from sim.tasks.handover import OUTCOMES
+from sim.tasks.handover_to_human import OUTCOMES_TO_HUMAN
 
-FAILURES = tuple(o for o in OUTCOMES if o != "success")
+FAILURES = tuple(o for o in (*OUTCOMES, *OUTCOMES_TO_HUMAN) if o != "success")
 
 __all__ = ["summary_markdown", "cell_name", "aggregate_sweep", "compare_sweep", "read_episodes"]
 
@@ -109,7 +110,8 @@ def aggregate_sweep(scenario: Scenario, out_dir: Path) -> list[dict]:
 
 # Metrics known only for successful episodes: a mean of them would compare different episode sets, so the
 # summary gives the censored-time statistics (time_to_handover_*) instead.
-_SUCCESS_ONLY = ("time_to_handover_s", "time_to_goal_s", "handover_after_hand_arrived_s", "release_time_s")
+_SUCCESS_ONLY = ("time_to_handover_s", "time_to_goal_s", "handover_after_hand_arrived_s", "release_time_s",
+                 "time_to_transfer_s")
 _NOT_METRICS = ("seed", "steps")
 
 
@@ -126,11 +128,10 @@ def _summarise(overrides: dict, cells: list[dict], scenario: Scenario) -> dict:
                 [(f"failure_rate.{cause}", outcomes.count(cause)) for cause in FAILURES]:
             rate, low, high = wilson_ci(count, len(outcomes))
             row.update({name: rate, f"{name}_ci95_low": low, f"{name}_ci95_high": high})
-        times = censored_times([c.get("time_to_handover_s") for c in cells if "outcome" in c],
-                               scenario.handover.timeout_s)
-        row.update({"time_to_handover_km_median_s": times["km_median"], "time_to_handover_rmst_s": times["rmst"],
-                    "time_to_handover_rmst_ci95_low": times["rmst_ci95_low"],
-                    "time_to_handover_rmst_ci95_high": times["rmst_ci95_high"]})
+        event = task_class(scenario.scenario.task).event_time  # e.g. "time_to_handover"
+        times = censored_times([c.get(f"{event}_s") for c in cells if "outcome" in c], scenario.handover.timeout_s)
+        row.update({f"{event}_km_median_s": times["km_median"], f"{event}_rmst_s": times["rmst"],
+                    f"{event}_rmst_ci95_low": times["rmst_ci95_low"], f"{event}_rmst_ci95_high": times["rmst_ci95_high"]})
     keys = [k for k in dict.fromkeys(k for c in cells for k in c)
             if k not in _NOT_METRICS and k not in _SUCCESS_ONLY and k not in overrides
             and any(_is_number(c.get(k)) for c in cells)]
@@ -158,6 +159,14 @@ _TABLE_METRICS = {
                  _metric("SSM violation [s]", "ssm_violation_s"),
                  _metric("object strikes [steps]", "pre_approach_object_contact_steps"),
                  _metric("MPJPE 400 ms [mm]", "forecast_mm.400")],
+    "handover_to_human": [("success", "success_rate", "success_rate"),
+                          *((cause, f"failure_rate.{cause}", f"failure_rate.{cause}") for cause in ("missed", "contact")),
+                          ("transfer RMST [s]", "time_to_transfer_rmst_s", "time_to_transfer_rmst"),
+                          _metric("transfer time, restricted [s]", "time_to_transfer_restricted_s"),
+                          _metric("miss distance [m]", "miss_distance_m"),
+                          _metric("min robot–human [m]", "min_robot_human_distance_m"),
+                          _metric("speed near human [m/s]", "max_robot_speed_near_human_mps"),
+                          _metric("MPJPE 400 ms [mm]", "forecast_mm.400")],
     "teleop": [_metric("error [m]", "tracking_error_mean_m"), _metric("p95 [m]", "tracking_error_p95_m"),
                _metric("root-relative [m]", "tracking_error_root_relative_mean_m"),
                _metric("root-relative p95 [m]", "tracking_error_root_relative_p95_m"),

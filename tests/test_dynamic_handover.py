@@ -418,3 +418,21 @@ def test_the_robot_to_human_task_needs_recorded_receivers():
 
     with pytest.raises(ConfigError, match="'handover_to_human' needs 'motion.source' = 'dynamic_handover'"):
         parse_scenario({"scenario": {"name": "x", "task": "handover_to_human"}}, "x.toml")
+
+
+def test_a_robot_to_human_sweep_summarises_transfers_and_misses(giver_take, tmp_path):
+    import csv
+
+    from sim.cli import main
+
+    scenario = tmp_path / "to_human.toml"
+    scenario.write_text('[scenario]\nname = "to_human"\ntask = "handover_to_human"\n[motion]\n'
+                        'source = "dynamic_handover"\nsplit = "test"\n[handover]\ntimeout_s = 2.0\n'
+                        '[sweep]\nseeds = 1\ngrid = { "predictor.name" = ["oracle", "zero-velocity"] }\n')
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(scenario), "--data-root", str(giver_take), "--out", str(out)]) == 0
+    rows = list(csv.DictReader((out / "summary.csv").open()))
+    assert [r["predictor.name"] for r in rows] == ["oracle", "zero-velocity"]
+    for row in rows:
+        assert float(row["success_rate"]) + float(row["failure_rate.missed"]) + float(row["failure_rate.contact"]) == 1
+        assert float(row["time_to_transfer_rmst_s"]) <= 2.0 and "time_to_transfer_restricted_s_mean" in row

@@ -234,6 +234,31 @@ def test_training_smoke_run_writes_a_self_describing_checkpoint(lafan_folder, tm
     assert torch.equal(load_inbetween(tmp_path / "ft" / "final.pt").model.data_std, first.model.data_std)
 
 
+def test_resume_falls_back_to_the_published_best_weights_when_the_local_state_is_gone(lafan_folder, tmp_path):
+    """A fresh clone has the committed best weights (``publish``) and no runs/ folder: --resume picks up at the
+    step they were saved, with their history, instead of starting over."""
+    import dataclasses
+
+    from unimask.train import load_train_config, train
+
+    text = (Path(__file__).parents[1] / "configs" / "lafan1-inbetween.toml").read_text()
+    config = tmp_path / "tiny.toml"
+    config.write_text(text.replace("steps = 5500", "steps = 4").replace("batch_size = 32", "batch_size = 4")
+                      .replace("dim = 128", "dim = 32").replace("val_every = 500", "val_every = 2"))
+    cfg = load_train_config(config)
+    cfg = dataclasses.replace(cfg, out=str(tmp_path / "run"), publish=str(tmp_path / "committed" / "best.pt"),
+                              data=dataclasses.replace(cfg.data, root=str(lafan_folder)))
+    with pytest.warns(UserWarning, match="missing"):
+        train(cfg, progress=False, until=2)
+    published = torch.load(cfg.publish, weights_only=True)
+    assert published["step"] == 2 and "optimizer" not in published and published["best_val"] > 0
+    (tmp_path / "run" / "last.pt").unlink()  # the machine was lost; the commit survives
+    with pytest.warns(UserWarning, match="missing"):
+        summary = train(cfg, progress=False, resume=True)
+    assert summary["history"]["val_step"] == [2, 4]  # resumed at step 2, not from 0
+    assert torch.load(tmp_path / "run" / "last.pt", weights_only=True)["step"] == 4
+
+
 @pytest.mark.skipif(not LAFAN1_ROOT.is_dir(), reason=f"{LAFAN1_ROOT} (LaFAN1 BVH files) is absent")
 def test_real_test_takes_give_the_documented_windows():
     with pytest.warns(UserWarning, match="missing"):

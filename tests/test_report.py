@@ -49,4 +49,5 @@ def test_versions_name_the_packages_that_decide_the_numbers():
 
     found = versions()
     assert found["mujoco"] == mujoco.__version__ and found["torch"] == torch.__version__
-    assert {"unimask_sim", "mink", "numpy", "python"} <= set(found)
+    assert {"unimask_sim", "mink", "daqp", "numpy", "scipy", "gymnasium", "python"} <= set(found)
+    assert all(v and v[0].isdigit() for v in found.values()), found  # no "?" placeholders

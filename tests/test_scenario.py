@@ -28,7 +28,7 @@ def test_shipped_scenarios_validate(path, skip_without_robot_file):
     ({**BASE, "perception": {"burst": 0.3}}, "unknown key 'perception.burst'.*allowed keys: line_of_sight"),
     ({**BASE, "perception": {"burst_p": "high"}}, "'perception.burst_p' must be float"),
     ({**BASE, "perception": {"burst_p": 1.5}}, "burst_p must be in 0.0 .. 0.95"),
-    ({"scenario": {"name": "t", "task": "juggle"}}, "'scenario.task' must be one of 'handover', 'teleop'"),
+    ({"scenario": {"name": "t", "task": "juggle"}}, "'scenario.task' must be one of 'handover', 'handover_to_human', 'teleop'"),
     ({**BASE, "predictor": {"name": "clairvoyant"}}, "unknown predictor 'clairvoyant'; expected one of zero-velocity, constant-velocity, lsq-velocity, kalman, oracle, oracle-now"),
     ({**BASE, "motion": {"name": "dance"}}, "not a built-in motion"),
     ({**BASE, "sweep": {"grid": {"perception.nope": [1]}}}, "is not a scenario key"),

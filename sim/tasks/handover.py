@@ -84,6 +84,7 @@ class HandoverTask:
         robot_faces: (x, y) the robot's ready pose and goal are laid out towards [m]; default ``human_position``.
     """
 
+    event_time = "time_to_handover"  # the censored time the sweep summarises: "<event_time>_s" per episode
     sweep_plot_keys = (("success_rate", "success_rate"), ("time_to_handover_rmst_s", "time_to_handover_rmst"),
                        ("forecast_mm.400_mean", "forecast_mm.400"))
 

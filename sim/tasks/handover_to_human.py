@@ -67,7 +67,8 @@ class HandoverToHumanTask(HandoverTask):
     """One robot-to-human handover at a time; the arguments are :class:`HandoverTask`'s, with the receiver's
     clip as ``clip`` (the built-in policy is :class:`GivingPolicy`; ``[handover] policy`` names your own)."""
 
-    sweep_plot_keys = (("success_rate", "success_rate"), ("time_to_transfer_restricted_s_mean", "time_to_transfer"),
+    event_time = "time_to_transfer"
+    sweep_plot_keys = (("success_rate", "success_rate"), ("time_to_transfer_rmst_s", "time_to_transfer_rmst"),
                        ("forecast_mm.400_mean", "forecast_mm.400"))
 
     def __init__(self, *args, **kwargs) -> None:

@@ -35,6 +35,8 @@ class Task(Protocol):
         steps_total: the most control steps an episode can take (its time limit).
         ghost_frames: the forecast frame the videos and viewers draw (what the task acts on).
         sweep_plot_keys: (summary column, label) pairs that a sweep of this task plots.
+        event_time: the censored time a sweep summarises (Kaplan–Meier median, restricted mean) from each
+            episode's ``<event_time>_s`` ("time_to_handover", "time_to_transfer").
     """
 
     model: mujoco.MjModel
@@ -44,6 +46,7 @@ class Task(Protocol):
     steps_total: int
     ghost_frames: int
     sweep_plot_keys: tuple[tuple[str, str], ...]
+    event_time: str
 
     @property
     def done(self) -> bool:

@@ -188,6 +188,7 @@ class TeleopTask:
         predictor_runtime: what runs a checkpoint's network: "torch" or "onnxruntime" (:mod:`unimask.export`).
     """
 
+    event_time = "time_to_handover"  # no event in teleop: its sweep rows have no outcome
     sweep_plot_keys = (("tracking_error_mean_m_mean", "tracking_error_mean_m"), ("residual_lag_s_mean", "residual_lag_s"),
                        ("forecast_mm.400_mean", "forecast_mm.400"))
 
