@@ -277,13 +277,13 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
 
 
 def _check_take_seeds(scenario: Scenario, source: str) -> None:
-    """The real handover takes run in the handover tasks, and a split's seeds must name takes it has."""
+    """The real handover takes run in the handover tasks, and the scenario's seed must name a take of its split."""
     if scenario.scenario.task == "teleop":
         raise ConfigError(f"{source}: 'motion.source' = 'dynamic_handover' runs in task 'handover' (its givers) or "
                           "'handover_to_human' (its receivers), not 'teleop'")
-    check_seed(scenario, scenario.scenario.seed + scenario.sweep.seeds - 1, source,
-               f"seeds {scenario.scenario.seed}..{scenario.scenario.seed + scenario.sweep.seeds - 1} ('scenario.seed' "
-               "+ 'sweep.seeds')")
+    # The seed itself; a sweep's range is checked by the sweep before it starts (a cell's resolved scenario
+    # keeps the sweep's seeds, and must load again).
+    check_seed(scenario, scenario.scenario.seed, source, f"'scenario.seed' = {scenario.scenario.seed}")
 
 
 def check_seed(scenario: Scenario, seed: int, source: str, what: str = "") -> None:
@@ -393,6 +393,7 @@ def check_takes(scenario: Scenario, seeds: list[int], data_root: str | Path | No
     motion = scenario.motion
     if motion.source != "dynamic_handover":
         return
+    check_seed(scenario, max(seeds), "sweep", f"seeds {min(seeds)}..{max(seeds)} ('scenario.seed', 'sweep.seeds')")
     for seed in seeds if motion.split else seeds[:1]:
         read_take(_split_take(motion.split, seed, data_root) if motion.split else _recorded_path(motion, data_root))
 

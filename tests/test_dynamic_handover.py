@@ -329,16 +329,19 @@ def test_seeds_past_the_split_are_refused_before_any_work(tmp_path, giver_take, 
     from sim.scenario import parse_scenario
     from unimask.config import ConfigError
 
-    data = {"scenario": {"name": "real", "task": "handover", "seed": 85}, "sweep": {"seeds": 6},
+    data = {"scenario": {"name": "real", "task": "handover", "seed": 90},
             "motion": {"source": "dynamic_handover", "split": "test"}}
-    with pytest.raises(ConfigError, match=r"seeds 85\.\.90 .* past the end of split 'test', which has 90"):
+    with pytest.raises(ConfigError, match=r"'scenario.seed' = 90 names takes past the end of split 'test', which has 90"):
         parse_scenario(data, "real.toml")
     scenario = tmp_path / "real.toml"
-    scenario.write_text('[scenario]\nname = "real"\ntask = "handover"\n[motion]\nsource = "dynamic_handover"\n'
-                        'split = "test"\n')
+    scenario.write_text('[scenario]\nname = "real"\ntask = "handover"\nseed = 85\n[motion]\n'
+                        'source = "dynamic_handover"\nsplit = "test"\n[sweep]\nseeds = 6\n')
     out = tmp_path / "run"
     assert main(["run", str(scenario), "--seed", "90", "--data-root", str(giver_take), "--out", str(out)]) == 2
     assert "--seed: seed 90 names takes past the end of split 'test'" in capsys.readouterr().err
+    assert main(["sweep", str(scenario), "--data-root", str(giver_take), "--out", str(out)]) == 2
+    assert "sweep: seeds 85..90 ('scenario.seed', 'sweep.seeds') names takes past the end of split 'test'" in \
+        capsys.readouterr().err
     assert not out.exists()
 
 

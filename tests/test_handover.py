@@ -34,6 +34,10 @@ def test_clean_handover_succeeds_after_release_hold_and_carry_to_the_goal():
     assert np.linalg.norm(task.data.body("handover_object").xpos - task.goal_point) <= task.config.goal_tolerance_m
     phases = [r.phase for r in records]
     assert phases[0] == "wait" and "approach" in phases and "close" in phases and phases[-1] == "carry"
+    # Where the episode's time went: each phase's control periods, every built-in phase named, summing to it all.
+    assert set(m["phase_s"]) == {"wait", "reach", "approach", "close", "carry"}
+    assert m["phase_s"]["close"] == pytest.approx(phases.count("close") * task.dt)
+    assert sum(m["phase_s"].values()) == pytest.approx(m["episode_s"])
     # The object stayed with the hand until the release: its true position tracked the hand end.
     held = [r for r in records if r.human_holds]
     object_at_release = task.hold_pose[0] - (task.carry_target - task.goal_point)

@@ -209,6 +209,7 @@ class HandoverTask:
         self._touch_s = self._held_s = self._lost_s = 0.0
         self.hold_pose: tuple[np.ndarray, np.ndarray] | None = None
         self.policy.reset()
+        self.phase_s = dict.fromkeys(getattr(self.policy, "PHASES", ()), 0.0)
         self.contact_steps, self.first_contact = 0, None
         self._human_contact_count = 0
         self.min_hand_distance = np.inf
@@ -373,6 +374,7 @@ class HandoverTask:
         start = time.perf_counter()
         ee = self.data.site(self.robot.ee_site).xpos.copy()
         target, quat, gripper = check_command(self.policy, self.policy(percept, ee))
+        self.phase_s[self.phase] = self.phase_s.get(self.phase, 0.0) + self.dt  # where the episode's time goes
         command = self.arm.solve(self.limit_speed(target), quat, gripper=gripper)
         self.ik_collision_steps += command.collision_engaged
         plan_ms = (time.perf_counter() - start) * 1e3

@@ -85,6 +85,7 @@ def episode_metrics(task) -> dict:
         "first_contact": list(task.first_contact) if task.first_contact else None,
         "steps": task.step_index,
         "episode_s": _round(task.step_index * task.dt),
+        "phase_s": {phase: _round(seconds) for phase, seconds in task.phase_s.items()},  # the policy's time per phase
         **task.log.summary(),
     }
 

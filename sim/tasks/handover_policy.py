@@ -6,7 +6,9 @@ A policy is any class constructed with the task (``Policy(task)``) that has
 - ``__call__(percept, ee)`` → ``(target, quat, gripper)``: the gripper's target position (3,) [m, world],
   its orientation quaternion (w, x, y, z) and ``"open"`` or ``"closed"``, once per control step; the task
   then limits the target's speed (``max_speed_mps``) and solves the arm's IK;
-- ``phase``: a short name of what it is doing, recorded in every step (``steps.csv``, plots, video).
+- ``phase``: a short name of what it is doing, recorded in every step (``steps.csv``, plots, video), and
+  summed per episode (``phase_s`` in ``metrics.json``: the seconds spent in each; a class attribute
+  ``PHASES`` lists the phases every episode reports, zero when unvisited).
 
 ``[handover] policy = "package.module:Class"`` runs one in a scenario (the built-in one by default). What a
 policy may read of the task, all public: ``task.config`` (:class:`HandoverConfig`), ``task.object_point``,
@@ -48,6 +50,8 @@ class HandoverPolicy:
     The gripper's setpoint moves at most ``max_speed_mps`` (a collaborative robot's speed limit near people):
     that is what makes a head start, from knowing early where the hand will stop, worth something.
     """
+
+    PHASES = ("wait", "reach", "approach", "close", "carry")  # every episode reports its seconds in each
 
     def __init__(self, task) -> None:
         self.task = task

@@ -45,6 +45,8 @@ class GivingPolicy:
     "bring" the object to the meeting point (:meth:`HandoverToHumanTask.meeting_point`); "retreat" to the
     ready pose once the receiver has it."""
 
+    PHASES = ("wait", "bring", "retreat")
+
     def __init__(self, task) -> None:
         self.task = task
         self.reset()
@@ -77,6 +79,7 @@ class HandoverToHumanTask(HandoverTask):
         super().__init__(*args, **kwargs)
         if not self._own_policy:
             self.policy = GivingPolicy(self)
+            self.phase_s = dict.fromkeys(GivingPolicy.PHASES, 0.0)
         side = self.config.hand.capitalize()
         self._hand_bodies = {f"{side}Hand", f"{side}HandThumb", f"{side}HandThumb_Site", f"{side[0]}_Wrist_End",
                              f"{side[0]}_Wrist_End_Site"}
@@ -185,5 +188,6 @@ class HandoverToHumanTask(HandoverTask):
             "first_contact": list(self.first_contact) if self.first_contact else None,
             "steps": self.step_index,
             "episode_s": _round(self.step_index * self.dt),
+            "phase_s": {phase: _round(seconds) for phase, seconds in self.phase_s.items()},
             **self.log.summary(),
         }
