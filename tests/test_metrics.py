@@ -40,3 +40,20 @@ def test_npss_grows_with_spectral_difference():
     far = np.sin(2 * np.pi * 6.0 * t)[None, :, None]
     assert npss(base, base) == pytest.approx(0.0)
     assert 0 < npss(near, base) < npss(far, base)
+
+
+def test_forecast_log_scores_the_tasks_hand_alone_beside_the_body():
+    """Two predicted joints; the forecast is 10 mm off at joint 0 and 30 mm off at the hand (joint 1) at every
+    horizon: the body's MPJPE is 20 mm, the hand's error 30 mm."""
+    from sim.tasks.forecast_log import ForecastLog
+    from sim.tasks.perceiver import Percept
+
+    log = ForecastLog(np.array([0, 1]), control_hz=25.0, fps=25.0, hand=1)
+    truth = np.zeros((2, 3))
+    future = np.tile(np.array([[0.010, 0, 0], [0, 0.030, 0]]), (25, 1, 1))
+    for step in range(40):
+        log.add(Percept(step / 25, step / 25, truth, truth, np.ones(2, bool), truth.copy(), future, 0.0, 0.0))
+    summary = log.summary((80, 400))
+    assert summary["forecast_mm"] == {"80": 20.0, "400": 20.0}
+    assert summary["hand_forecast_mm"] == {"80": 30.0, "400": 30.0} and summary["hand_reconstruction_mm"] == 0.0
+    assert "hand_forecast_mm" not in ForecastLog(np.array([0, 1]), 25.0, 25.0).summary((80,))

@@ -18,8 +18,11 @@ class ForecastLog:
     truth at ``obs_time + k / fps`` (the nearest control step; frames past the episode's end are skipped).
     """
 
-    def __init__(self, predicted: np.ndarray, control_hz: float, fps: float) -> None:
+    def __init__(self, predicted: np.ndarray, control_hz: float, fps: float, hand: int | None = None) -> None:
+        """``hand``: the row (of the predicted joints) of the hand the task depends on; the summary then also
+        scores that joint alone (``hand_forecast_mm``, ``hand_reconstruction_mm``)."""
         self.predicted, self.control_hz, self.fps = np.asarray(predicted), control_hz, fps
+        self.hand = hand
         self._truth: list[np.ndarray] = []
         self._entries: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
 
@@ -52,29 +55,39 @@ class ForecastLog:
         """{"reconstruction_mm", "reconstruction_hidden_mm", "forecast_mm": {horizon: MPJPE}, "forecast_held_mm":
         the same for the reconstruction of now held (what no forecast would have scored)} (means)."""
         steps = len(self._truth)
-        all_err, hidden_err = [], []
+        all_err, hidden_err, hand_now = [], [], []
         forecast: dict[int, list[float]] = {h: [] for h in horizons_ms}
         held: dict[int, list[float]] = {h: [] for h in horizons_ms}  # the same reconstruction, not forecast
+        hand: dict[int, list[float]] = {h: [] for h in horizons_ms}
         for obs_time, visible, now, future in self._entries:
             i = self._step_of(obs_time)
             if i < 0:
                 continue
             err = np.linalg.norm(now - self._truth[i], axis=-1)
             all_err.append(err.mean())
+            if self.hand is not None:
+                hand_now.append(err[self.hand])
             if (~visible).any():
                 hidden_err.extend(err[~visible])
             for h in horizons_ms:
                 k = int(round(h * self.fps / 1000.0))
                 j = self._step_of(obs_time + k / self.fps)
                 if 1 <= k <= len(future) and j < steps:
-                    forecast[h].append(np.linalg.norm(future[k - 1] - self._truth[j], axis=-1).mean())
+                    errors = np.linalg.norm(future[k - 1] - self._truth[j], axis=-1)
+                    forecast[h].append(errors.mean())
                     held[h].append(np.linalg.norm(now - self._truth[j], axis=-1).mean())
-        return {
+                    if self.hand is not None:
+                        hand[h].append(errors[self.hand])
+        result = {
             "reconstruction_mm": _mean_mm(all_err),
             "reconstruction_hidden_mm": _mean_mm(hidden_err),
             "forecast_mm": {str(h): _mean_mm(v) for h, v in forecast.items()},
             "forecast_held_mm": {str(h): _mean_mm(v) for h, v in held.items()},
         }
+        if self.hand is not None:
+            result["hand_reconstruction_mm"] = _mean_mm(hand_now)
+            result["hand_forecast_mm"] = {str(h): _mean_mm(v) for h, v in hand.items()}
+        return result
 
 
 def _mean_mm(values: list[float]) -> float | None:

@@ -201,7 +201,9 @@ class HandoverTask:
         self.peak_joint_speed = np.zeros(len(self.arm.arm_dofs))
         self.ik_collision_steps = 0
         self.perceiver.reset(self.seed)
-        self.log = ForecastLog(self.skeleton.predicted, self.control_hz, self.perceiver.fps)
+        # The hand's end scored alone too: where the handed object is is what the task depends on.
+        self.log = ForecastLog(self.skeleton.predicted, self.control_hz, self.perceiver.fps,
+                               hand=list(self._predicted_joints.values())[1])
         self.step_index = 0
         self.outcome: str | None = None
         self.success_time: float | None = None
