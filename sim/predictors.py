@@ -13,6 +13,11 @@ A predictor is any object with two methods (:class:`OnlinePredictor`)::
 - ``now``: (P, 3) the pose at the latest reading, every joint (the testbed keeps what was seen as seen and
   uses ``now`` only where it was not). ``future``: (t_pred, P, 3), frame k at ``k / fps`` seconds after it.
 
+Optional, confidence: ``spread() -> (t_pred, P, 3) or None``, read after each ``step``: the forecast's standard
+deviation per frame, joint and axis [m] (a Gaussian per axis; the built-in Kalman filter gives its filter's).
+The testbed scores its calibration (coverage of the 50 % and 90 % intervals, CRPS) beside the error, and
+passes it on in ``Percept.future_std`` (world frame) to the policy.
+
 The built-ins follow it too: :class:`unimask.online.StreamingPredictor` (the baselines and every
 checkpoint). A scenario names a predictor by
 
@@ -95,7 +100,7 @@ class CheckedPredictor:
 
     def __init__(self, predictor: OnlinePredictor, name: str, fps: float = 25.0, t_pred: int = 25) -> None:
         self.predictor, self.name, self.fps, self.t_pred = predictor, name, fps, t_pred
-        self._joints = 0
+        self._joints, self._t = 0, float("nan")
 
     def reset(self, skeleton: Skeleton, fps: float, t_pred: int) -> None:
         self._joints = skeleton.num_predicted
@@ -115,4 +120,18 @@ class CheckedPredictor:
             if not np.isfinite(array).all():
                 raise PredictorError(f"predictor {self.name!r}: step() returned non-finite values in {label} at "
                                      f"t = {t:.3f} s")
+        self._t = t
         return now, future
+
+    def spread(self) -> np.ndarray | None:
+        """The plug-in's optional ``spread()`` after a step: (t_pred, P, 3) standard deviations [m], finite and
+        >= 0, or None."""
+        method = getattr(self.predictor, "spread", None)
+        if not callable(method) or (spread := method()) is None:
+            return None
+        spread = np.asarray(spread, dtype=np.float64)
+        if spread.shape != (self.t_pred, self._joints, 3) or not np.isfinite(spread).all() or (spread < 0).any():
+            raise PredictorError(f"predictor {self.name!r}: spread() at t = {self._t:.3f} s returned "
+                                 f"{spread.shape}; expected ({self.t_pred}, {self._joints}, 3) finite standard "
+                                 "deviations >= 0 [m], or None")
+        return spread

@@ -140,6 +140,12 @@ class Kalman:
         self.accel_std, self.noise_std, self.dt = float(accel_std), float(noise_std), 1.0 / fps
 
     def __call__(self, x: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+        return self.with_spread(x, visible)[0]
+
+    def with_spread(self, x: torch.Tensor, visible: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(estimate, its standard deviation [m]), both (B, T, J, C): the filter's position variance at every
+        frame, which grows through hidden frames and the forecast (0 where a reading is kept as seen; 1 m
+        for a joint never seen)."""
         B, T, J, C = x.shape
         dt, r = self.dt, self.noise_std**2
         q = self.accel_std**2 * torch.tensor([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]], dtype=x.dtype)
@@ -151,6 +157,7 @@ class Kalman:
         cov = torch.diag(torch.tensor([r, 1.0], dtype=x.dtype)).expand(z.shape[0], 2, 2).clone()
         started = torch.zeros(z.shape[0], dtype=torch.bool)
         estimates = torch.zeros(z.shape[0], T, dtype=x.dtype)
+        variances = torch.zeros(z.shape[0], T, dtype=x.dtype)
         for t in range(T):
             if t > 0:  # predict (joints not yet seen stay at their prior)
                 state = torch.where(started[:, None], state @ F.T, state)
@@ -165,10 +172,13 @@ class Kalman:
                 state = state + gain * innovation[:, None]
                 cov = torch.where(update[:, None, None], cov - gain[:, :, None] * cov[:, None, 0, :], cov)
             estimates[:, t] = state[:, 0]
+            variances[:, t] = cov[:, 0, 0]
         out = estimates.reshape(B, J, C, T).permute(0, 3, 1, 2)
+        std = variances.clamp(min=0.0).sqrt().reshape(B, J, C, T).permute(0, 3, 1, 2)
         never = ~visible.any(1)  # (B, J): nothing to filter; same as fill_missing (zeros)
         out = torch.where(never[:, None, :, None], 0.0, out)
-        return torch.where(visible[..., None], x, out)
+        std = torch.where(never[:, None, :, None], 1.0, std)
+        return torch.where(visible[..., None], x, out), torch.where(visible[..., None], 0.0, std)
 
 
 class Interpolation:

@@ -44,6 +44,8 @@ class Prediction(NamedTuple):
         now: (J, 3) reconstruction of the latest observed frame (occluded joints filled) [m].
         future: (H, J, 3) forecast of the next H frames [m].
         latency_ms: wall time of this ``predict`` call [ms].
+
+    The forecast's spread, when the predictor gives one, is :meth:`StreamingPredictor.spread`.
     """
 
     now: np.ndarray
@@ -86,6 +88,7 @@ class StreamingPredictor:
         self._last_offset = np.zeros((num_joints, 3))  # from the reference joint, when both were seen
         self._offset_known = np.zeros(num_joints, bool)
         self.latencies_ms: list[float] = []
+        self._spread: np.ndarray | None = None
 
     @classmethod
     def from_model(cls, model: UniMaskM, t_obs: int = 10, t_pred: int = 25, frame: str = "world") -> StreamingPredictor:
@@ -189,13 +192,24 @@ class StreamingPredictor:
         start = time.perf_counter()
         windows = [stream._window() for stream in streams]
         x, vis, origin = (torch.cat(parts) for parts in zip(*windows))
-        out = (first.predictor(x - origin, vis) + origin).numpy()
+        if hasattr(first.predictor, "with_spread"):
+            mean, std = first.predictor.with_spread(x - origin, vis)
+            out, spreads = (mean + origin).numpy(), std.numpy()
+        else:
+            out, spreads = (first.predictor(x - origin, vis) + origin).numpy(), [None] * len(streams)
         latency = (time.perf_counter() - start) * 1000.0 / len(streams)
         predictions = []
-        for stream, frames in zip(streams, out):
+        for stream, frames, spread in zip(streams, out, spreads):
             stream.latencies_ms.append(latency)
+            stream._spread = None if spread is None else spread[stream.t_obs:]
             predictions.append(Prediction(frames[stream.t_obs - 1], frames[stream.t_obs:], latency))
         return predictions
+
+    def spread(self) -> np.ndarray | None:
+        """The last forecast's standard deviation per frame, joint and axis, (t_pred, J, 3) [m], from a window
+        predictor with ``with_spread(x, visible) -> (mean, std)`` (the Kalman filter); None when the predictor
+        gives none (the optional half of the predictor protocol, :mod:`sim.predictors`)."""
+        return self._spread
 
     def _window(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The network's input for now: (1, T, J, 3) poses, (1, T, J) visibility, (1, 1, 1, 3) origin."""

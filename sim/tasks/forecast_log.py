@@ -23,12 +23,14 @@ class ForecastLog:
         scores that joint alone (``hand_forecast_mm``, ``hand_reconstruction_mm``)."""
         self.predicted, self.control_hz, self.fps = np.asarray(predicted), control_hz, fps
         self.hand = hand
+        self._spreads: list[np.ndarray | None] = []
         self._truth: list[np.ndarray] = []
         self._entries: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
 
     def add(self, percept: Percept) -> None:
         self._truth.append(percept.truth[self.predicted])
         self._entries.append((percept.obs_time, percept.visible[self.predicted], percept.now, percept.future))
+        self._spreads.append(percept.future_std)
 
     def _step_of(self, time_s: float) -> int:
         return int(round(time_s * self.control_hz))
@@ -87,7 +89,49 @@ class ForecastLog:
         if self.hand is not None:
             result["hand_reconstruction_mm"] = _mean_mm(hand_now)
             result["hand_forecast_mm"] = {str(h): _mean_mm(v) for h, v in hand.items()}
+        if self._spreads and all(s is not None for s in self._spreads):
+            result.update(self._calibration(horizons_ms))
         return result
+
+    def _calibration(self, horizons_ms: tuple[int, ...]) -> dict:
+        """How well the forecast's spread (a Gaussian per axis) covers the truth, per horizon: the share of
+        joint axes inside the central 50 % and 90 % intervals (``coverage50``/``coverage90``, calibrated: 0.5 and
+        0.9) and the mean CRPS per axis [mm] (a proper score: lower is better, and equals the absolute error for
+        a spread of zero)."""
+        from scipy.stats import norm
+
+        z50, z90 = norm.ppf(0.75), norm.ppf(0.95)
+        scores: dict[int, list[np.ndarray]] = {h: [] for h in horizons_ms}
+        for (obs_time, _, _, future), spread in zip(self._entries, self._spreads):
+            for h in horizons_ms:
+                k = int(round(h * self.fps / 1000.0))
+                j = self._step_of(obs_time + k / self.fps)
+                if obs_time >= 0 and 1 <= k <= len(future) and j < len(self._truth):
+                    scores[h].append(np.stack([future[k - 1] - self._truth[j], spread[k - 1]]).reshape(2, -1))
+        out: dict[str, dict[str, float | None]] = {"coverage50": {}, "coverage90": {}, "crps_mm": {}}
+        for h, parts in scores.items():
+            if not parts:
+                out["coverage50"][str(h)] = out["coverage90"][str(h)] = out["crps_mm"][str(h)] = None
+                continue
+            error, sigma = np.concatenate(parts, axis=1)
+            z = np.abs(error) / np.maximum(sigma, 1e-9)
+            out["coverage50"][str(h)] = round(float((z <= z50).mean()), 4)
+            out["coverage90"][str(h)] = round(float((z <= z90).mean()), 4)
+            out["crps_mm"][str(h)] = round(1e3 * float(gaussian_crps(error, sigma).mean()), 3)
+        return out
+
+
+def gaussian_crps(error: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """CRPS of a Gaussian N(0, sigma^2) forecast of ``error`` (truth minus mean), elementwise [units of error];
+    sigma 0 gives |error|."""
+    from scipy.stats import norm
+
+    sigma = np.asarray(sigma, dtype=float)
+    error = np.abs(np.asarray(error, dtype=float))
+    safe = np.maximum(sigma, 1e-12)
+    z = error / safe
+    crps = safe * (z * (2 * norm.cdf(z) - 1) + 2 * norm.pdf(z) - 1 / np.sqrt(np.pi))
+    return np.where(sigma > 0, crps, error)
 
 
 def _mean_mm(values: list[float]) -> float | None:

@@ -159,6 +159,7 @@ class Percept(NamedTuple):
     occlusion_ms: float
     predictor_ms: float
     seen_by: dict[str, np.ndarray] | None = None  # camera name -> (J,) which joints it saw at t (capture time)
+    future_std: np.ndarray | None = None  # (H, P, 3) the forecast's standard deviation per axis [m], if given
 
 
 class Perceiver:
@@ -222,9 +223,10 @@ class Perceiver:
         p = self.predicted
         return sensed.observation.positions[p] @ R_WORLD_FROM_SKEL, sensed.observation.visible[p]
 
-    def resolve(self, sensed: Sensed, prediction: tuple[np.ndarray, np.ndarray, float] | None = None) -> Percept:
+    def resolve(self, sensed: Sensed, prediction: tuple | None = None) -> Percept:
         """The predictor's half: the percept of ``sensed``; ``prediction`` (now, future in the skeleton frame,
-        its cost [ms]) when it was computed elsewhere (a batched call), else this perceiver's predictor runs."""
+        its cost [ms], its spread or None) when it was computed elsewhere (a batched call), else this
+        perceiver's predictor runs (and its optional ``spread()`` is read)."""
         t, obs = sensed.t, sensed.observation
         if self.oracle is not None:
             start = time.perf_counter()
@@ -234,14 +236,22 @@ class Perceiver:
         if prediction is None:
             start = time.perf_counter()
             now_skel, future_skel = self.predictor.step(*self.reading(sensed), t)
-            prediction = (now_skel, future_skel, (time.perf_counter() - start) * 1e3)
-        now_skel, future_skel, predictor_ms = prediction
+            prediction = (now_skel, future_skel, (time.perf_counter() - start) * 1e3, predictor_spread(self.predictor))
+        now_skel, future_skel, predictor_ms, spread = prediction
         # What the sensor saw stays as seen; the predictor fills in only what it did not see.
         p = self.predicted
         seen = obs.visible[p]
         now = np.where(seen[:, None], obs.positions[p], now_skel @ R_WORLD_FROM_SKEL.T)
+        # The frames differ by a permutation of the axes, so each axis's deviation is carried as it is.
+        std = None if spread is None else spread @ np.abs(R_WORLD_FROM_SKEL.T)
         return Percept(t, t - self.delay_s, sensed.truth, obs.positions, obs.visible, now,
-                       future_skel @ R_WORLD_FROM_SKEL.T, sensed.occlusion_ms, predictor_ms, sensed.seen_by)
+                       future_skel @ R_WORLD_FROM_SKEL.T, sensed.occlusion_ms, predictor_ms, sensed.seen_by, std)
+
+
+def predictor_spread(predictor) -> np.ndarray | None:
+    """The optional spread of the predictor's last forecast ((t_pred, P, 3) std [m], skeleton frame), or None."""
+    spread = getattr(predictor, "spread", None)
+    return spread() if callable(spread) else None
 
 
 def perceive_together(tasks: list) -> list[Percept]:
@@ -254,8 +264,8 @@ def perceive_together(tasks: list) -> list[Percept]:
         for task, stream, s in zip(tasks, streams, sensed):
             stream.observe(*task.perceiver.reading(s), s.t)
         predictions = StreamingPredictor.predict_many(streams)
-        percepts = [task.perceiver.resolve(s, (p.now, p.future, p.latency_ms))
-                    for task, s, p in zip(tasks, sensed, predictions)]
+        percepts = [task.perceiver.resolve(s, (p.now, p.future, p.latency_ms, stream.spread()))
+                    for task, s, p, stream in zip(tasks, sensed, predictions, streams)]
     else:
         percepts = [task.perceiver.resolve(s) for task, s in zip(tasks, sensed)]
     for task, percept in zip(tasks, percepts):

@@ -1,0 +1,113 @@
+"""Confidence in the predictor protocol: the Kalman filter's spread, its way through the stream and the
+perceiver, the plug-in's optional ``spread()``, and calibration scored against the truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from sim.predictors import CheckedPredictor, PredictorError
+from sim.tasks.forecast_log import ForecastLog, gaussian_crps
+from sim.tasks.perceiver import Percept
+from unimask.baselines import Kalman
+from unimask.online import StreamingPredictor
+from unimask.skeleton import h36m_skeleton
+
+
+def _walking_window(batch: int = 2, t_obs: int = 10, t_pred: int = 25, joints: int = 4):
+    t = torch.arange(t_obs + t_pred, dtype=torch.float64) / 25.0
+    x = (t[None, :, None, None] * torch.tensor([1.0, 0.0, 0.5])).expand(batch, -1, joints, 3).clone()
+    visible = torch.zeros(batch, t_obs + t_pred, joints, dtype=torch.bool)
+    visible[:, :t_obs] = True
+    visible[0, 3:t_obs, 1] = False  # joint 1 hidden for the last 7 observed frames of the first window
+    return x, visible
+
+
+def test_the_kalman_spread_grows_through_the_forecast_and_is_zero_where_seen():
+    x, visible = _walking_window()
+    kalman = Kalman()
+    mean, std = kalman.with_spread(x, visible)
+    torch.testing.assert_close(mean, kalman(x, visible))
+    assert (std[visible[..., None].expand_as(std)] == 0).all()
+    forecast = std[:, 10:]
+    assert (forecast[:, 1:] > forecast[:, :-1]).all()  # more uncertain the further ahead
+    assert (std[0, 9, 1] > std[1, 9, 1]).all() and (std[0, 9, 1] > 0).all()  # a hidden joint is less certain
+
+
+def test_a_stream_gives_the_spread_of_its_predictor_batched_as_alone():
+    joints = 3
+    streams = [StreamingPredictor.baseline("kalman", joints) for _ in range(2)]
+    alone = StreamingPredictor.baseline("kalman", joints)
+    rng = np.random.default_rng(0)
+    for k in range(12):
+        readings = [rng.normal(size=(joints, 3)) * 0.01 + k * 0.02 for _ in streams]
+        for stream, reading in zip(streams, readings):
+            stream.observe(reading, np.ones(joints, bool), k / 25)
+        alone.step(readings[1], np.ones(joints, bool), k / 25)
+        StreamingPredictor.predict_many(streams)
+    assert streams[1].spread().shape == (25, joints, 3)
+    np.testing.assert_allclose(streams[1].spread(), alone.spread(), rtol=1e-6)
+    held = StreamingPredictor.baseline("zero-velocity", joints)
+    held.step(np.zeros((joints, 3)), np.ones(joints, bool), 0.0)
+    assert held.spread() is None
+
+
+class _Plugin:
+    def __init__(self, spread):
+        self._spread = spread
+
+    def reset(self, skeleton, fps, t_pred):
+        self.joints, self.t_pred = skeleton.num_predicted, t_pred
+
+    def step(self, positions, visible, t):
+        return np.zeros((self.joints, 3)), np.zeros((self.t_pred, self.joints, 3))
+
+    def spread(self):
+        return self._spread
+
+
+def test_a_plugins_spread_is_optional_and_checked():
+    skeleton = h36m_skeleton(22)
+    p = skeleton.num_predicted
+    good = CheckedPredictor(_Plugin(np.full((25, p, 3), 0.02)), "mine:Good")
+    good.reset(skeleton, 25.0, 25)
+    good.step(np.zeros((p, 3)), np.ones(p, bool), 0.0)
+    assert good.spread().shape == (25, p, 3)
+    none = CheckedPredictor(_Plugin(None), "mine:None")
+    none.reset(skeleton, 25.0, 25)
+    assert none.spread() is None
+    for bad in (np.full((25, p), 0.02), np.full((25, p, 3), -0.01), np.full((25, p, 3), np.nan)):
+        checked = CheckedPredictor(_Plugin(bad), "mine:Bad")
+        checked.reset(skeleton, 25.0, 25)
+        checked.step(np.zeros((p, 3)), np.ones(p, bool), 0.4)
+        with pytest.raises(PredictorError, match=r"predictor 'mine:Bad': spread\(\) at t = 0.400 s returned"):
+            checked.spread()
+
+
+def test_gaussian_crps_known_values():
+    assert gaussian_crps(np.array([0.3]), np.array([0.0]))[0] == pytest.approx(0.3)  # no spread: the error
+    standard = 2 / np.sqrt(2 * np.pi) - 1 / np.sqrt(np.pi)  # N(0, 1) scored at its mean
+    assert gaussian_crps(np.array([0.0]), np.array([1.0]))[0] == pytest.approx(standard)
+    assert gaussian_crps(np.array([0.0]), np.array([2.0]))[0] == pytest.approx(2 * standard)
+
+
+@pytest.mark.parametrize(("scale", "calibrated"), [(1.0, True), (0.3, False)])
+def test_calibration_is_scored_per_horizon(scale, calibrated):
+    """Forecast errors drawn from N(0, 0.02 m) per axis: a spread of 0.02 m covers 50 % and 90 %, one of
+    0.006 m covers far less."""
+    rng = np.random.default_rng(1)
+    log = ForecastLog(np.arange(20), control_hz=25.0, fps=25.0)
+    truth = np.zeros((20, 3))
+    for step in range(300):
+        future = rng.normal(scale=0.02, size=(25, 20, 3))
+        log.add(Percept(step / 25, step / 25, truth, truth, np.ones(20, bool), truth, future, 0.0, 0.0,
+                        future_std=np.full((25, 20, 3), 0.02 * scale)))
+    summary = log.summary((80, 400))
+    for h in ("80", "400"):
+        if calibrated:
+            assert summary["coverage50"][h] == pytest.approx(0.5, abs=0.02)
+            assert summary["coverage90"][h] == pytest.approx(0.9, abs=0.02)
+        else:
+            assert summary["coverage50"][h] < 0.25 and summary["coverage90"][h] < 0.5
+    assert "coverage50" not in ForecastLog(np.arange(2), 25.0, 25.0).summary((80,))  # no spread, no score
