@@ -273,3 +273,26 @@ def test_collision_aware_ik_keeps_the_arm_links_off_the_human(clearance):
         assert engaged > 10 and closest > clearance - 0.01, closest
     else:
         assert engaged == 0 and closest < clearance + 0.02, closest
+
+
+def test_steps_csv_object_columns_are_the_simulations_object_at_every_step():
+    """The logged object position is the object body's at that step's sensing, through the offer, the grasp,
+    the release and the carry: after the release it is with the gripper, not with the withdrawing hand."""
+    from sim.tasks.handover_metrics import step_columns
+
+    task = _task()
+    seen = []
+    set_time = task.replay.set_time
+
+    def recording(t):
+        set_time(t)
+        seen.append(task.data.xpos[task._object_body].copy())
+
+    task.replay.set_time = recording
+    records = _run(task)
+    assert task.outcome == "success" and len(seen) == len(records)
+    for record, position in zip(records, seen):
+        row = step_columns(record)
+        np.testing.assert_array_equal([row["object_x"], row["object_y"], row["object_z"]], np.round(position, 6))
+    carried = [r for r in records if r.phase == "carry"]
+    assert carried and all(np.linalg.norm(r.object_true - r.ee) < 0.06 for r in carried)

@@ -276,7 +276,8 @@ class HandoverTask:
 
     @property
     def object_true(self) -> np.ndarray:
-        """(3,) where the object truly is now [m] (the held point while the human holds it)."""
+        """(3,) where the object truly is now [m]: its body in the simulation at this step's sensing, in the
+        human's hand, in the gripper or falling."""
         return self._object_true
 
     @property
@@ -350,10 +351,12 @@ class HandoverTask:
         t = self.step_index * self.dt
         self.replay.set_time(t)
         truth = self.replay.joint_positions_world()
-        self._object_true = self.object_point(truth, self._joints)
+        held_at = self.object_point(truth, self._joints)
         if self.human_holds and self._touch_s == 0.0:  # once the robot grips, the human holds the object still
-            self.data.mocap_pos[self._holder] = self._object_true
-            self.data.mocap_quat[self._holder] = self._facing_robot(self._object_true)
+            self.data.mocap_pos[self._holder] = held_at
+            self.data.mocap_quat[self._holder] = self._facing_robot(held_at)
+        # Where the object is in the simulation now, whoever holds it (steps.csv's object columns).
+        self._object_true = self.data.xpos[self._object_body].copy()
         return self.perceiver.sense(t, truth)
 
     def accept(self, percept: Percept) -> Percept:
