@@ -73,13 +73,10 @@ class HandoverToHumanTask(HandoverTask):
     sweep_plot_keys = (("success_rate", "success_rate"), ("time_to_transfer_rmst_s", "time_to_transfer_rmst"),
                        ("forecast_mm.400_mean", "forecast_mm.400"))
 
+    default_policy = GivingPolicy
+
     def __init__(self, *args, **kwargs) -> None:
-        config = kwargs.get("config") or (args[4] if len(args) > 4 else None)
-        self._own_policy = config is not None and bool(config.policy)
         super().__init__(*args, **kwargs)
-        if not self._own_policy:
-            self.policy = GivingPolicy(self)
-            self.phase_s = dict.fromkeys(GivingPolicy.PHASES, 0.0)
         side = self.config.hand.capitalize()
         self._hand_bodies = {f"{side}Hand", f"{side}HandThumb", f"{side}HandThumb_Site", f"{side[0]}_Wrist_End",
                              f"{side[0]}_Wrist_End_Site"}
