@@ -319,9 +319,15 @@ def _toml_ready(value):
 def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> tuple[Scenario, dict]:
     """Read and validate a scenario file; returns (scenario, resolved table)."""
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder; expected a scenario TOML file (e.g. scenarios/handover.toml)")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such scenario file")
-    return parse_scenario(load_toml(path), str(path), overrides)
+    data = load_toml(path)
+    if not data:
+        raise ConfigError(f"{path}: the file is empty; a scenario needs at least [scenario] name and task "
+                          "(docs/scenarios.md)")
+    return parse_scenario(data, str(path), overrides)
 
 
 def sweep_cells(scenario: Scenario) -> list[tuple[dict[str, Any], int]]:

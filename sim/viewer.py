@@ -55,6 +55,8 @@ def scenario_file_of(target: str | Path) -> Path:
     """The scenario a viewer replays: the file itself, or a run folder's scenario.toml (FileNotFoundError
     naming the folder when it has none)."""
     target = Path(target)
+    if not target.exists():
+        raise FileNotFoundError(f"{target}: no such scenario file or run folder")
     if not target.is_dir():
         return target
     if not (target / "scenario.toml").is_file():

@@ -497,3 +497,21 @@ def test_old_imports_of_the_cli_helpers_and_checkpoint_loading_keep_working():
 
     assert cli.CliParser is cliutil.CliParser and cli.run_cli is cliutil.run_cli
     assert cli.write_json_atomic is cliutil.write_json_atomic and online.load_checkpoint is load_checkpoint
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["run", "{dir}"], "is a folder; expected a scenario TOML file"),
+    (["run", "{empty_toml}"], "the file is empty; a scenario needs at least [scenario] name and task"),
+    (["view", "{missing}"], "no such scenario file or run folder"),
+])
+def test_a_folder_an_empty_scenario_and_a_missing_view_target_say_so(tmp_path, capsys, argv, needle):
+    (tmp_path / "empty.toml").write_text("")
+    paths = {"dir": tmp_path, "empty_toml": tmp_path / "empty.toml", "missing": tmp_path / "missing"}
+    assert sim_main([a.format(**paths) for a in argv]) == 2
+    one_line_error(capsys, needle)
+
+
+def test_an_empty_checkpoint_says_it_is_empty(tmp_path, capsys):
+    (tmp_path / "empty.pt").write_bytes(b"")
+    assert main(["eval", "--checkpoint", str(tmp_path / "empty.pt")]) == 2
+    one_line_error(capsys, "empty.pt: the file is empty; expected a checkpoint written by unimask train")

@@ -79,6 +79,8 @@ def read_checkpoint(path_or_name: str | Path, *, require: Iterable[str] = (), de
         CheckpointError: truncated, garbage or foreign, or a required key missing.
     """
     path = resolve_checkpoint(path_or_name)
+    if path.is_file() and path.stat().st_size == 0:
+        raise CheckpointError(f"{path}: the file is empty; expected a checkpoint written by unimask train")
     try:
         state = torch.load(path, map_location=device, weights_only=True)
     except Exception as err:  # a truncated or foreign file: say which file, not the unpickler's internals
