@@ -246,7 +246,7 @@ SECTIONS = ("motion", "perception", "predictor", "handover", "teleop", "scenario
 
 def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = None) -> tuple[Scenario, dict]:
     """Validate a scenario table (after applying dotted-key ``overrides``); returns (scenario, resolved table)."""
-    data = copy.deepcopy(data)
+    original, data = data, copy.deepcopy(data)
     for key, value in (overrides or {}).items():
         section, _, name = key.partition(".")
         if section not in (*SECTIONS, "sweep") or not name or "." in name:
@@ -256,7 +256,10 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
         if not isinstance(table, dict):
             raise ConfigError(f"{source}: [{section}] must be a table")
         table[name] = value
-    scenario = load_dataclass(Scenario, data, source)
+    try:
+        scenario = load_dataclass(Scenario, data, source)
+    except ConfigError as err:
+        raise _blamed_on_set(err, original, source, overrides or {}) from None
     if scenario.scenario.task == "handover_to_human" and scenario.motion.source != "dynamic_handover":
         raise ConfigError(f"{source}: task 'handover_to_human' needs 'motion.source' = 'dynamic_handover' (recorded "
                           f"receivers), got {scenario.motion.source!r}")
@@ -274,6 +277,23 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
             raise ConfigError(f"{source}: [sweep.grid] key {key!r} is not a scenario key; use '<section>.<key>' "
                               f"with section one of {', '.join(SECTIONS)}")
     return scenario, data
+
+
+def _blamed_on_set(err: ConfigError, original: dict, source: str, overrides: dict[str, Any]) -> ConfigError:
+    """The error, blamed on ``--set`` when the file alone is valid: on the override whose key the message names
+    (or on all of them), with its value."""
+    if not overrides:
+        return err
+    try:
+        load_dataclass(Scenario, original, source)
+    except ConfigError:
+        return err  # the file's own error
+    reason = str(err).removeprefix(f"{source}: ")
+    named = [k for k in overrides if k in reason]  # 'handover.timeout_s'
+    in_table = [k for k in overrides if f"[{k.partition('.')[0]}]" in reason]  # "invalid [predictor]: ..."
+    blamed = named or in_table or list(overrides)
+    sets = ", ".join(f"--set {k}={overrides[k]!r}" for k in blamed)
+    return ConfigError(f"{sets} (on {source}): {reason}")
 
 
 def _check_take_seeds(scenario: Scenario, source: str) -> None:

@@ -515,3 +515,17 @@ def test_an_empty_checkpoint_says_it_is_empty(tmp_path, capsys):
     (tmp_path / "empty.pt").write_bytes(b"")
     assert main(["eval", "--checkpoint", str(tmp_path / "empty.pt")]) == 2
     one_line_error(capsys, "empty.pt: the file is empty; expected a checkpoint written by unimask train")
+
+
+def test_a_value_set_by_set_is_blamed_on_set_and_the_files_own_errors_on_the_file(tmp_path, capsys):
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "handover.toml"
+    out = str(tmp_path / "o")
+    assert sim_main(["run", str(scenario), "--set", "handover.timeout_s=-1", "--set", "perception.burst_p=0.2",
+                     "--out", out]) == 2
+    err = one_line_error(capsys, "--set handover.timeout_s=-1 (on ", "timeout_s must be in 0.1 .. 120.0")
+    assert "burst_p" not in err
+    bad = tmp_path / "bad.toml"
+    bad.write_text(scenario.read_text().replace("timeout_s = 13.0", "timeout_s = -2.0"))
+    assert sim_main(["run", str(bad), "--set", "perception.burst_p=0.2", "--out", out]) == 2
+    err = one_line_error(capsys, f"{bad}: invalid [handover]: timeout_s must be in 0.1 .. 120.0")
+    assert "--set" not in err
