@@ -221,7 +221,7 @@ def test_a_scenario_naming_a_garbage_checkpoint_fails_at_load(tmp_path, capsys):
     path = tmp_path / "s.toml"
     path.write_text(TELEOP)
     assert sim_main(["run", str(path), "--set", f"predictor.name={garbage}", "--out", str(tmp_path / "o")]) == 2
-    one_line_error(capsys, "s.toml: invalid [predictor]", f"{garbage}: not a loadable checkpoint")
+    one_line_error(capsys, "--set predictor.name=", "s.toml): invalid [predictor]", f"{garbage}: not a loadable checkpoint")
     assert not (tmp_path / "o").exists()
 
 
