@@ -268,7 +268,7 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
                           "handover needs a clip on the Human3.6M tree (source 'builtin' or 'h36m'), whose hand "
                           "joints it grasps at")
     if scenario.motion.source == "dynamic_handover":
-        _check_take_seeds(scenario, source)
+        _check_real_handover(scenario, source)
     for key in scenario.sweep.grid:  # each grid key must name a real field; values are checked per cell
         section, _, name = key.partition(".")
         allowed = {f.name for f in dataclasses.fields(type(getattr(scenario, section, None)))} \
@@ -296,7 +296,7 @@ def _blamed_on_set(err: ConfigError, original: dict, source: str, overrides: dic
     return ConfigError(f"{sets} (on {source}): {reason}")
 
 
-def _check_take_seeds(scenario: Scenario, source: str) -> None:
+def _check_real_handover(scenario: Scenario, source: str) -> None:
     """The real handover takes run in the handover tasks, and the scenario's seed must name a take of its split."""
     if scenario.scenario.task == "teleop":
         raise ConfigError(f"{source}: 'motion.source' = 'dynamic_handover' runs in task 'handover' (its givers) or "
@@ -400,12 +400,9 @@ def _handover_take(scenario: Scenario, seed: int, data_root: str | Path | None) 
     clip = load_handover_take(path, "giver" if giver else "receiver")
     if motion.smooth_hz:
         clip = smooth_clip(clip, motion.smooth_hz)
-    first = int(round(motion.start_s * clip.fps))
     contact = int(round(clip.events["contact"] * clip.fps))
-    last = min(contact + 1 if giver else clip.num_frames, first + int(round(motion.duration_s * clip.fps)))
-    if last - first < 2:
-        raise ConfigError(f"[motion] start_s = {motion.start_s} is past the recorded contact of {path} "
-                          f"({clip.events['contact']:.2f} s)")
+    first, last = _cut(motion, clip, contact + 1, path, "the recorded contact") if giver else \
+        _cut(motion, clip, clip.num_frames, path, "the end")
     events = {k: v - first / clip.fps for k, v in clip.events.items()}
     return dataclasses.replace(clip, local_rot=clip.local_rot[first:last].copy(), root_pos=clip.root_pos[first:last],
                                events=events)
@@ -468,14 +465,21 @@ def _recorded_motion(motion: MotionConfig, data_root: str | Path | None) -> Clip
         (load_h36m_clip if motion.source == "h36m" else load_cmu_clip)(path)
     if motion.smooth_hz:  # the whole take, so that the cut's edges are filtered like its middle
         clip = smooth_clip(clip, motion.smooth_hz)
-    first = int(round(motion.start_s * clip.fps))
-    last = min(clip.num_frames, first + int(round(motion.duration_s * clip.fps)))
-    if last - first < 2:
-        raise ConfigError(f"[motion] start_s = {motion.start_s} is past the end of {path} ({clip.duration:.1f} s)")
+    first, last = _cut(motion, clip, clip.num_frames, path, "the end")
     root = clip.root_pos[first:last].copy()
     root[:, [0, 2]] -= root[0, [0, 2]]  # start on the scenario's position, keep the height
     clip = dataclasses.replace(clip, local_rot=clip.local_rot[first:last].copy(), root_pos=root)
     return facing_forward(clip, motion.joint_map) if motion.face_robot else clip
+
+
+def _cut(motion: MotionConfig, clip: Clip, end: int, path: Path, what: str) -> tuple[int, int]:
+    """The frames [first, last) that ``[motion] start_s`` and ``duration_s`` keep of ``clip``, ending by frame
+    ``end`` (``what`` names that frame for the error)."""
+    first = int(round(motion.start_s * clip.fps))
+    last = min(end, first + int(round(motion.duration_s * clip.fps)))
+    if last - first < 2:
+        raise ConfigError(f"[motion] start_s = {motion.start_s} is past {what} of {path} ({end / clip.fps:.2f} s)")
+    return first, last
 
 
 def _recorded_path(motion: MotionConfig, data_root: str | Path | None) -> Path:
@@ -540,10 +544,7 @@ HANDOVER_POINT_XY = (0.50, 0.0)
 def giver_position(clip: Clip, offset: tuple[float, float] = (0.0, 0.0)) -> tuple[float, float]:
     """(x, y) of the clip's origin [m] that puts its recorded handover point (``meta["handover_point"]``, skeleton
     frame) at :data:`HANDOVER_POINT_XY`, shifted by ``offset`` ([motion] position)."""
-    from sim.human import R_WORLD_FROM_SKEL
-
-    point = R_WORLD_FROM_SKEL @ np.asarray(clip.meta["handover_point"], float)
-    return (HANDOVER_POINT_XY[0] - point[0] + offset[0], HANDOVER_POINT_XY[1] - point[1] + offset[1])
+    return _origin_putting(clip.meta["handover_point"], HANDOVER_POINT_XY, offset, turned=False)
 
 
 # Robot-to-human: the recorded object's first position is put at the built-in robots' ready pose (0.30 m in
@@ -555,10 +556,17 @@ RECEIVER_OBJECT_XY = (0.80, 0.0)
 def receiver_position(clip: Clip, offset: tuple[float, float] = (0.0, 0.0)) -> tuple[float, float]:
     """(x, y) of a receiver clip's origin [m], turned 180 deg, that puts the take's first object position
     (``meta["object_start"]``) at :data:`RECEIVER_OBJECT_XY`, shifted by ``offset`` ([motion] position)."""
+    return _origin_putting(clip.meta["object_start"], RECEIVER_OBJECT_XY, offset, turned=True)
+
+
+def _origin_putting(point_skel, at_xy: tuple[float, float], offset: tuple[float, float],
+                    turned: bool) -> tuple[float, float]:
+    """(x, y) of a clip's origin that puts its point ``point_skel`` (skeleton frame) at ``at_xy`` in the world,
+    the clip placed as it is or ``turned`` by 180 deg about the vertical, then shifted by ``offset``."""
     from sim.human import R_WORLD_FROM_SKEL
 
-    point = R_WORLD_FROM_SKEL @ np.asarray(clip.meta["object_start"], float)
-    return (RECEIVER_OBJECT_XY[0] + point[0] + offset[0], RECEIVER_OBJECT_XY[1] + point[1] + offset[1])
+    point = (R_WORLD_FROM_SKEL @ np.asarray(point_skel, float))[:2] * (-1.0 if turned else 1.0)
+    return (at_xy[0] - point[0] + offset[0], at_xy[1] - point[1] + offset[1])
 
 
 def task_class(name: str) -> type:

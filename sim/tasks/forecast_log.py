@@ -35,6 +35,13 @@ class ForecastLog:
     def _step_of(self, time_s: float) -> int:
         return int(round(time_s * self.control_hz))
 
+    def _scored_frame(self, obs_time: float, horizon_ms: int, future: np.ndarray) -> tuple[int, int] | None:
+        """(forecast frame k, the control step whose truth it is scored against) at ``horizon_ms`` after
+        ``obs_time``, or None when the forecast is shorter or the episode ended before it."""
+        k = int(round(horizon_ms * self.fps / 1000.0))
+        j = self._step_of(obs_time + k / self.fps)
+        return (k, j) if 1 <= k <= len(future) and j < len(self._truth) else None
+
     def per_step_reconstruction_mm(self) -> list[float]:
         """Reconstruction error of each step [mm] (NaN while the delay's first frames are empty)."""
         out = []
@@ -45,18 +52,19 @@ class ForecastLog:
 
     def per_step_forecast_mm(self, horizon_ms: int) -> list[float]:
         """Forecast error of each step at one horizon [mm] (NaN where the truth is not known)."""
-        k = int(round(horizon_ms * self.fps / 1000.0))
         out = []
         for obs_time, _, _, future in self._entries:
-            j = self._step_of(obs_time + k / self.fps)
-            ok = obs_time >= 0 and 1 <= k <= len(future) and j < len(self._truth)
-            out.append(1e3 * float(np.linalg.norm(future[k - 1] - self._truth[j], axis=-1).mean()) if ok else float("nan"))
+            scored = self._scored_frame(obs_time, horizon_ms, future) if obs_time >= 0 else None
+            if scored is None:
+                out.append(float("nan"))
+                continue
+            k, j = scored
+            out.append(1e3 * float(np.linalg.norm(future[k - 1] - self._truth[j], axis=-1).mean()))
         return out
 
     def summary(self, horizons_ms: tuple[int, ...] = HORIZONS_MS) -> dict:
         """{"reconstruction_mm", "reconstruction_hidden_mm", "forecast_mm": {horizon: MPJPE}, "forecast_held_mm":
         the same for the reconstruction of now held (what no forecast would have scored)} (means)."""
-        steps = len(self._truth)
         all_err, hidden_err, hand_now = [], [], []
         forecast: dict[int, list[float]] = {h: [] for h in horizons_ms}
         held: dict[int, list[float]] = {h: [] for h in horizons_ms}  # the same reconstruction, not forecast
@@ -72,9 +80,8 @@ class ForecastLog:
             if (~visible).any():
                 hidden_err.extend(err[~visible])
             for h in horizons_ms:
-                k = int(round(h * self.fps / 1000.0))
-                j = self._step_of(obs_time + k / self.fps)
-                if 1 <= k <= len(future) and j < steps:
+                if (scored := self._scored_frame(obs_time, h, future)) is not None:
+                    k, j = scored
                     errors = np.linalg.norm(future[k - 1] - self._truth[j], axis=-1)
                     forecast[h].append(errors.mean())
                     held[h].append(np.linalg.norm(now - self._truth[j], axis=-1).mean())
@@ -104,9 +111,8 @@ class ForecastLog:
         scores: dict[int, list[np.ndarray]] = {h: [] for h in horizons_ms}
         for (obs_time, _, _, future), spread in zip(self._entries, self._spreads):
             for h in horizons_ms:
-                k = int(round(h * self.fps / 1000.0))
-                j = self._step_of(obs_time + k / self.fps)
-                if obs_time >= 0 and 1 <= k <= len(future) and j < len(self._truth):
+                if obs_time >= 0 and (scored := self._scored_frame(obs_time, h, future)) is not None:
+                    k, j = scored
                     scores[h].append(np.stack([future[k - 1] - self._truth[j], spread[k - 1]]).reshape(2, -1))
         out: dict[str, dict[str, float | None]] = {"coverage50": {}, "coverage90": {}, "crps_mm": {}}
         for h, parts in scores.items():

@@ -11,7 +11,7 @@ import numpy as np
 from sim.tasks.perceiver import Percept
 from sim.tasks.protocol import xyz_columns
 
-__all__ = ["HandoverStep", "episode_metrics", "step_columns"]
+__all__ = ["HandoverStep", "episode_metrics", "shared_metrics", "step_columns"]
 
 
 class HandoverStep(NamedTuple):
@@ -58,13 +58,8 @@ def episode_metrics(task) -> dict:
     hold_start = events.get("hold_start")
     timeout = task.config.timeout_s
     return {
-        "robot": task.robot.robot,
-        "policy": task.config.policy or "built-in",
-        "outcome": task.outcome or "running",
-        "success": task.outcome == "success",
-        "object_shape": task.object_shape,
+        **shared_metrics(task),
         **_reach_description(task.clip),
-        "object_mass_kg": _round(task.object_mass_kg),
         "time_to_handover_s": _round(task.success_time),
         # Failures count as the timeout, so that every episode has a value: the restricted time.
         "time_to_handover_restricted_s": _round(timeout if task.success_time is None else task.success_time),
@@ -72,15 +67,28 @@ def episode_metrics(task) -> dict:
         "time_to_success_restricted_s": _round(task.goal_time if task.outcome == "success" else timeout),
         "pre_approach_object_contact_steps": task.pre_approach_contact_steps,
         "first_pre_approach_contact_s": task.first_pre_approach_contact,
-        **task.safety.summary(),
-        **_joint_speed_summary(task),
-        # control steps at which an IK collision pair (arm-human, robot-table) was within detection range
-        "ik_collision_engaged_steps": task.ik_collision_steps,
         "handover_after_hand_arrived_s": _round(None if task.success_time is None or hold_start is None
                                                 else task.success_time - hold_start),
         "release_time_s": _round(task.release_time),
         "min_gripper_hand_distance_m": _round(task.min_hand_distance if np.isfinite(task.min_hand_distance)
                                               else None),
+    }
+
+
+def shared_metrics(task) -> dict:
+    """What both handover directions report alike: outcome, object, safety, the arm's joint speeds, contacts,
+    length, time per policy phase and the open-loop forecast errors."""
+    return {
+        "robot": task.robot.robot,
+        "policy": task.config.policy or "built-in",
+        "outcome": task.outcome or "running",
+        "success": task.outcome == "success",
+        "object_shape": task.object_shape,
+        "object_mass_kg": _round(task.object_mass_kg),
+        **task.safety.summary(),
+        **_joint_speed_summary(task),
+        # control steps at which an IK collision pair (arm-human, robot-table) was within detection range
+        "ik_collision_engaged_steps": task.ik_collision_steps,
         "robot_human_contact_steps": task.contact_steps,
         "first_contact": list(task.first_contact) if task.first_contact else None,
         "steps": task.step_index,

@@ -30,7 +30,7 @@ import numpy as np
 
 from sim.safety import subtree_geoms
 from sim.tasks.handover import HandoverTask
-from sim.tasks.handover_metrics import HandoverStep, _joint_speed_summary, _round
+from sim.tasks.handover_metrics import HandoverStep, _round, shared_metrics
 from sim.tasks.handover_object import robot_human_contacts
 from sim.tasks.perceiver import Percept
 
@@ -166,25 +166,11 @@ class HandoverToHumanTask(HandoverTask):
         """The episode's metrics (deterministic for a seed)."""
         limit = self.steps_total * self.dt
         return {
-            "robot": self.robot.robot,
-            "policy": self.config.policy or "built-in",
-            "outcome": self.outcome or "running",
-            "success": self.outcome == "success",
-            "object_shape": self.object_shape,
-            "object_mass_kg": _round(self.object_mass_kg),
+            **shared_metrics(self),
             "time_to_transfer_s": _round(self.take_time),
             # A failure counts as the episode's limit, so that every episode has a value (censored).
             "time_to_transfer_restricted_s": _round(self.take_time if self.outcome == "success" else limit),
             "contact_before_s": _round(self.clip.events.get("contact")),
             "miss_distance_m": _round(self.min_miss_distance if np.isfinite(self.min_miss_distance) else None),
-            **self.safety.summary(),
-            **_joint_speed_summary(self),
-            "ik_collision_engaged_steps": self.ik_collision_steps,
-            "robot_human_contact_steps": self.contact_steps,
             "hand_gripper_contact_steps": self.hand_gripper_contact_steps,
-            "first_contact": list(self.first_contact) if self.first_contact else None,
-            "steps": self.step_index,
-            "episode_s": _round(self.step_index * self.dt),
-            "phase_s": {phase: _round(seconds) for phase, seconds in self.phase_s.items()},
-            **self.log.summary(),
         }
