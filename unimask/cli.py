@@ -30,9 +30,12 @@ def build_parser() -> CliParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=CliParser)
 
     ev = sub.add_parser("eval", help="score predictors on a benchmark protocol")
-    ev.add_argument("--dataset", choices=("h36m", "cmu", "synthetic", "lafan1"), default="synthetic",
-                    help="h36m, cmu or lafan1 (BVH inbetweening) need --root; synthetic is the built-in motion "
-                         "(default)")
+    ev.add_argument("--dataset", choices=("h36m", "cmu", "synthetic", "lafan1", "dynamic_handover"),
+                    default="synthetic",
+                    help="h36m, cmu, lafan1 (BVH inbetweening) or dynamic_handover (real handovers, --frame world) "
+                         "need --root; synthetic is the built-in motion (default)")
+    ev.add_argument("--split", choices=("train", "val", "test", "variation"),
+                    help="dynamic_handover only: the takes to score (default test)")
     ev.add_argument("--root", type=Path, help="dataset folder, e.g. ~/datasets/mocap/h3.6m/dataset")
     ev.add_argument("--predictor", action="append",
                     choices=("zero-velocity", "constant-velocity", "lsq-velocity", "kalman", "interpolation"),
@@ -56,6 +59,8 @@ def build_parser() -> CliParser:
     tr.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     tr.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
     tr.add_argument("--root", type=Path, help="dataset folder (overrides the config's data.root)")
+    tr.add_argument("--handover-root", type=Path,
+                    help="the real handover dataset's data/whole_motions folder (overrides data.handover_root)")
     tr.add_argument("--steps", type=int_option(1), help="override the number of optimisation steps")
     tr.add_argument("--until", type=int_option(1), help="stop after this step (resume later with --resume)")
 
@@ -116,6 +121,15 @@ def _cmd_eval(args) -> None:
         raise UsageError(f"--transition: --dataset {args.dataset} takes one length, got {len(args.transition)}")
     if args.dataset in ("h36m", "cmu") and args.root is None:
         raise UsageError(f"--dataset {args.dataset} needs --root DIR (the exp-map release folder)")
+    if args.dataset == "dynamic_handover":
+        if args.root is None or args.frame != "world":
+            raise UsageError("--dataset dynamic_handover needs --root DIR (the dataset's data/whole_motions) and "
+                             "--frame world")
+        from unimask.data.dynamic_handover import split_files
+
+        split_files(args.root.expanduser(), args.split or "test")  # a missing take is named before any work
+    elif args.split is not None:
+        raise UsageError(f"--split is for --dataset dynamic_handover, not {args.dataset}")
     check_output_file(args.json, "--json")
     names = args.predictor or ["zero-velocity", "constant-velocity"]
     if args.task == "inbetween" and not args.predictor:
@@ -135,7 +149,8 @@ def _cmd_eval(args) -> None:
     spec = EvalSpec(dataset=args.dataset, task=args.task, occlusion=args.occlusion, completion=args.completion,
                     transition=args.transition[0], joints=args.joints, seed=args.seed, t_obs=t_obs, t_pred=t_pred,
                     frame=args.frame)
-    sequences = load_test_sequences(args.dataset, args.root, seed=args.seed, frame=args.frame)
+    sequences = load_test_sequences(args.dataset, args.root, seed=args.seed, frame=args.frame,
+                                    split=args.split or "test")
     result = evaluate(spec, sequences, predictors)
     if checkpoint_name:
         result["rows"]["model"]["checkpoint"] = checkpoint_name

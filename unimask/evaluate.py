@@ -27,8 +27,9 @@ from unimask.skeleton import Skeleton, cmu_skeleton, h36m_skeleton, twins
 __all__ = ["TASKS", "DATASETS", "EvalSpec", "evaluate", "expand_to_full", "load_test_sequences"]
 
 TASKS = ("forecast", "occluded", "completion", "inbetween")
-DATASETS = ("h36m", "cmu", "synthetic")
-_FULL_JOINTS = {"h36m": 32, "cmu": 38, "synthetic": 32}
+DATASETS = ("h36m", "cmu", "synthetic", "dynamic_handover")
+_FULL_JOINTS = {"h36m": 32, "cmu": 38, "synthetic": 32, "dynamic_handover": 32}
+HAND = "R_Wrist_End"  # the right hand's end: the hand that offers (givers) or takes (receivers) the object
 
 
 @dataclass(frozen=True)
@@ -47,7 +48,6 @@ class EvalSpec:
     fps: float = 25.0
     frame: str = "benchmark"  # "world": root motion kept, windows relative to the reference joint
 
-
     def __post_init__(self) -> None:
         if self.dataset not in DATASETS:
             raise ValueError(f"unknown dataset {self.dataset!r}; expected one of {', '.join(DATASETS)}")
@@ -57,6 +57,9 @@ class EvalSpec:
             raise ValueError("occlusion and completion are probabilities in [0, 1]")
         if self.frame not in ("benchmark", "world"):
             raise ValueError(f"unknown frame {self.frame!r}; expected benchmark or world")
+        if self.dataset == "dynamic_handover" and self.frame != "world":
+            raise ValueError("--dataset dynamic_handover is scored in the world frame (the receivers walk in); "
+                             "pass --frame world")
         if self.t_obs > PROTOCOL_CONTEXT:
             raise ValueError(f"t_obs {self.t_obs} exceeds the protocol context of {PROTOCOL_CONTEXT} frames")
         allowed = (_FULL_JOINTS[self.dataset], dataset_skeleton(self.dataset).num_predicted)
@@ -83,8 +86,13 @@ def scored_joints(spec: EvalSpec, skeleton: Skeleton) -> list[int]:
 
 
 def load_test_sequences(dataset: str, root: str | Path | None, seed: int = 0,
-                        frame: str = "benchmark") -> list[Sequence]:
-    """The test split in the given frame (built-in synthetic motion needs no root)."""
+                        frame: str = "benchmark", split: str = "test") -> list[Sequence]:
+    """The test split in the given frame (built-in synthetic motion needs no root; the real handovers take
+    any of their splits, world frame)."""
+    if dataset == "dynamic_handover":
+        from unimask.data.handover_motion import handover_sequences
+
+        return handover_sequences(root, split)
     if dataset == "h36m":
         return h36m.load_split(root, "test", frame=frame)
     if dataset == "cmu":
@@ -137,9 +145,11 @@ def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Pr
     window = _window_slice(spec)
     length = max(PROTOCOL_CONTEXT + spec.t_pred, window.stop)
     per_action = {name: {} for name in predictors}
+    hand = {name: {} for name in predictors}  # the right hand's end alone, world frame
+    hand_joint = list(skeleton.predicted).index(skeleton.index(HAND)) if spec.frame == "world" else None
     generator = torch.Generator().manual_seed(spec.seed)
     total = 0
-    for action in protocol_windows(_protocol_of(spec.dataset), sequences, length):
+    for action in _windows(spec, sequences, length):
         truth = action.windows[:, window]  # (N, T, J_full, 3) [m]; predictors work in metres
         visible = _task_mask(spec, len(truth), skeleton, generator)
         if spec.frame == "world":  # relative to the reference joint in the last observed frame, as in training
@@ -156,18 +166,19 @@ def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Pr
             else:  # the world frame scores the predicted joints only: the others move with the root there
                 scored, target = pred, truth[:, :, list(skeleton.predicted)]
             per_action[name][action.action] = _score(spec, scored[:, :, joints], target[:, :, joints]) * 1000.0  # mm
+            if hand_joint is not None:
+                hand[name][action.action] = _score(spec, scored[:, :, [hand_joint]], target[:, :, [hand_joint]]) * 1000.0
     actions = list(next(iter(per_action.values())).keys())
     result = {
         "dataset": spec.dataset,
         "task": spec.task,
         "actions": actions,
         "windows": total,
-        "rows": {
-            name: {"average": np.mean([rows[a] for a in actions], 0).round(2).tolist(),
-                   "per_action": {a: np.round(rows[a], 2).tolist() for a in actions}}
-            for name, rows in per_action.items()
-        },
+        "rows": {name: _averaged(rows, actions) for name, rows in per_action.items()},
     }
+    if hand_joint is not None:
+        for name, rows in hand.items():
+            result["rows"][name]["right_hand"] = _averaged(rows, actions)
     key = "transition_frames" if spec.task == "inbetween" else "horizons_ms"
     result = {key: [spec.transition] if spec.task == "inbetween" else list(_horizons(spec)), **result}
     extra = {"occluded": {"occlusion": spec.occlusion}, "completion": {"completion_visible": spec.completion}}
@@ -177,8 +188,18 @@ def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Pr
     return result
 
 
-def _protocol_of(dataset: str) -> str:
-    return "cmu" if dataset == "cmu" else "h36m"
+def _averaged(rows: dict[str, np.ndarray], actions: list[str]) -> dict:
+    return {"average": np.mean([rows[a] for a in actions], 0).round(2).tolist(),
+            "per_action": {a: np.round(rows[a], 2).tolist() for a in actions}}
+
+
+def _windows(spec: EvalSpec, sequences: list[Sequence], length: int):
+    """The scored windows per action (real handovers: per role, every 0.2 s of each take)."""
+    if spec.dataset == "dynamic_handover":
+        from unimask.data.handover_motion import handover_windows
+
+        return handover_windows(sequences, spec.t_obs, length - PROTOCOL_CONTEXT)
+    return protocol_windows("cmu" if spec.dataset == "cmu" else "h36m", sequences, length)
 
 
 @torch.no_grad()
@@ -207,7 +228,7 @@ def format_table(result: dict) -> str:
     """The results as a text table: one block per predictor, a row per action and the average [mm]."""
     columns = result.get("horizons_ms") or result["transition_frames"]
     unit = "ms" if "horizons_ms" in result else "frames"
-    head = f"{'':<18}" + "".join(f"{c:>9}" for c in columns) + f"   ({unit})"
+    head = f"{'':<24}" + "".join(f"{c:>9}" for c in columns) + f"   ({unit})"
     lines = [
         f"{result['dataset']} · task {result['task']} · {len(result['actions'])} actions · {result['windows']} windows"
         f" · {result['joints']} joints · MPJPE [mm]",
@@ -215,6 +236,11 @@ def format_table(result: dict) -> str:
     ]
     for name, row in result["rows"].items():
         lines += ["", f"{name}" + (f" ({row['checkpoint']})" if "checkpoint" in row else ""), head]
-        lines += [f"  {a:<16}" + "".join(f"{v:9.1f}" for v in vals) for a, vals in row["per_action"].items()]
-        lines.append(f"  {'average':<16}" + "".join(f"{v:9.1f}" for v in row["average"]))
+        lines += [f"  {a:<22}" + "".join(f"{v:9.1f}" for v in vals) for a, vals in row["per_action"].items()]
+        lines.append(f"  {'average':<22}" + "".join(f"{v:9.1f}" for v in row["average"]))
+        if "right_hand" in row:
+            hand = row["right_hand"]
+            lines += [f"  {'right hand, ' + a:<22}" + "".join(f"{v:9.1f}" for v in vals)
+                      for a, vals in hand["per_action"].items()]
+            lines.append(f"  {'right hand':<22}" + "".join(f"{v:9.1f}" for v in hand["average"]))
     return "\n".join(lines)

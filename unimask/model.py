@@ -288,7 +288,7 @@ class UniMaskM(nn.Module):
     @staticmethod
     def loss(
         pred: torch.Tensor, target: torch.Tensor, visible: torch.Tensor, loss_on: Literal["hidden", "all"] = "hidden",
-        velocity_weight: float = 0.0, horizon_power: float = 0.0,
+        velocity_weight: float = 0.0, horizon_power: float = 0.0, joint_weight: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Mean per-joint L2 error (MPJPE-style, input units) on the hidden entries, or on all entries.
 
@@ -304,6 +304,7 @@ class UniMaskM(nn.Module):
             horizon_power: weight each entry by d^-horizon_power, d the frames to the joint's nearest visible
                 frame (``frames_to_visible``, at least 1): the near horizons, whose errors are small, count
                 more than the far ones. 0 = a plain mean.
+            joint_weight: (J,) weight of each joint's entries (multiplies the horizon weight); None = equal.
 
         Returns:
             Scalar loss.
@@ -314,6 +315,9 @@ class UniMaskM(nn.Module):
         if horizon_power:
             reach = frames_to_visible(visible).clamp(min=1).to(pred.dtype)
             weight = reach.pow(-horizon_power)
+        if joint_weight is not None:
+            per_joint = joint_weight.to(pred.dtype).expand(visible.shape)
+            weight = per_joint if weight is None else weight * per_joint
         loss = _mean_error(pred, target, None if loss_on == "all" else ~visible, weight)
         if velocity_weight:
             given = torch.where(visible.unsqueeze(-1), target, pred)

@@ -71,8 +71,8 @@ def to_world_frame(x: torch.Tensor, t_obs: int, reference: int, yaw: torch.Tenso
     return torch.einsum("bij,btkj->btki", rot, x)
 
 
-def load_sources(cfg: TrainConfig, skeleton: Skeleton) -> tuple[WindowSource | None, WindowSource | None]:
-    """(dataset source, synthetic source); either may be None."""
+def load_sources(cfg: TrainConfig, skeleton: Skeleton) -> tuple[WindowSource | None, ...]:
+    """(dataset source, synthetic source, real-handover source); any may be None."""
     frame = cfg.data.frame
     dataset = None
     if cfg.data.dataset == "h36m":
@@ -87,7 +87,13 @@ def load_sources(cfg: TrainConfig, skeleton: Skeleton) -> tuple[WindowSource | N
 
         sequences = training_sequences(frame=frame, seed=cfg.seed, handovers=cfg.data.synthetic_handovers)
         synthetic = WindowSource.from_sequences(sequences, skeleton, cfg.window, 1)
-    return dataset, synthetic
+    handover = None
+    if cfg.data.handover_fraction > 0:
+        from unimask.data.handover_motion import handover_sequences
+
+        sequences = handover_sequences(cfg.data.handover_root, "train")
+        handover = WindowSource.from_sequences(sequences, skeleton, cfg.window, 1)
+    return dataset, synthetic, handover
 
 
 def validation_windows(cfg: TrainConfig, skeleton: Skeleton) -> torch.Tensor:
@@ -121,13 +127,8 @@ def sample_batch(cfg: TrainConfig, sources, skeleton: Skeleton, step: int, rank:
     """One step's windows (B, T, J, 3) and masks (B, T, J), fully determined by (seed, step, rank). The
     windows are clean; :func:`corrupt_readings` makes what the model is shown (``cfg.readings``)."""
     gen = step_generator(cfg.seed, step, rank)
-    dataset, synthetic = sources
-    n_synth = batch if dataset is None else round(batch * cfg.data.synthetic_fraction)
-    parts = []
-    if batch - n_synth:
-        parts.append(dataset.sample(batch - n_synth, cfg.window, gen))
-    if n_synth:
-        parts.append(synthetic.sample(n_synth, cfg.window, gen))
+    parts = [source.sample(count, cfg.window, gen) for source, count in zip(sources, batch_shares(cfg, batch, sources))
+             if count]
     x = torch.cat(parts)
     if cfg.data.frame == "world":
         yaw = torch.rand(batch, generator=gen) * 2 * math.pi if cfg.data.random_yaw else None
@@ -137,10 +138,29 @@ def sample_batch(cfg: TrainConfig, sources, skeleton: Skeleton, step: int, rank:
     return x, mask.visible
 
 
+def batch_shares(cfg: TrainConfig, batch: int, sources) -> tuple[int, int, int]:
+    """Windows per step from (dataset, synthetic, real handovers): the fractions' shares, the rest from the
+    dataset (all of it from the synthetic motions when there is no dataset)."""
+    dataset, _, _ = sources
+    n_hand = round(batch * cfg.data.handover_fraction)
+    n_synth = batch - n_hand if dataset is None else round(batch * cfg.data.synthetic_fraction)
+    return batch - n_synth - n_hand, n_synth, n_hand
+
+
+def hand_joint_weight(skeleton: Skeleton, hand_weight: float) -> torch.Tensor | None:
+    """(J,) loss weight per predicted joint: ``hand_weight`` on both hands' joints (wrist, thumb, hand end),
+    1 elsewhere; None when it is 1 (a plain mean)."""
+    if hand_weight == 1.0:
+        return None
+    names = [skeleton.joint_names[j] for j in skeleton.predicted]
+    hands = {"LeftHand", "LeftHandThumb_Site", "L_Wrist_End", "RightHand", "RightHandThumb_Site", "R_Wrist_End"}
+    return torch.tensor([hand_weight if name in hands else 1.0 for name in names])
+
+
 def normalisation_stats(sources, cfg: TrainConfig, skeleton: Skeleton) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-joint mean/std (J, 3) over a fixed sample of training windows, in the training frame."""
     gen = torch.Generator().manual_seed(cfg.seed)
-    dataset, synthetic = sources
+    dataset, synthetic, _ = sources
     source = dataset if dataset is not None else synthetic
     x = source.sample(4096, cfg.window, gen)
     if cfg.data.frame == "world":
@@ -220,6 +240,10 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
     data_desc = {"dataset": cfg.data.dataset, **subjects, "frame": cfg.data.frame,
                  "synthetic_fraction": cfg.data.synthetic_fraction,
                  "synthetic_handovers": cfg.data.synthetic_handovers,
+                 **({"handover_fraction": cfg.data.handover_fraction,
+                     "handover_takes": "Dynamic Human-to-Human Handover Dataset (Kim et al., ICRA 2025), train split "
+                                       "(normal takes 0-719), both people; its authors state no licence: research use"}
+                    if cfg.data.handover_fraction else {}),
                  "train_windows": int(sum(len(s.starts) for s in sources if s is not None))}
     autocast = (torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16) if precision == "bf16"
                 else contextlib.nullcontext())
@@ -293,7 +317,7 @@ def _optimise(cfg: TrainConfig, net, model: UniMaskM, opt, ema, batch, step: int
     with autocast:
         pred = net(readings, visible)  # through the DDP wrapper, so gradients are all-reduced
     loss = UniMaskM.loss(pred.float(), x, visible, cfg.optim.loss_on, cfg.optim.velocity_weight,
-                         cfg.optim.horizon_power)
+                         cfg.optim.horizon_power, hand_joint_weight(model.skeleton, cfg.optim.hand_weight))
     backward_step(model, opt, loss, step, cfg.optim.grad_clip)
     if ema is not None:
         ema.update_parameters(model)
@@ -314,6 +338,9 @@ def train_from_cli(args) -> None:
     overrides = {}
     if args.root is not None:
         overrides["data"] = dataclasses.replace(cfg.data, root=str(args.root.expanduser()))
+    if args.handover_root is not None:
+        overrides["data"] = dataclasses.replace(overrides.get("data", cfg.data),
+                                                handover_root=str(args.handover_root.expanduser()))
     if args.steps is not None:
         overrides["optim"] = dataclasses.replace(cfg.optim, steps=args.steps)
     if args.out is not None:
@@ -329,6 +356,17 @@ def train_from_cli(args) -> None:
         where = "--root" if args.root is not None else f"{args.config}: data.root"
         raise ConfigError(f"{where} {cfg.data.root!r} is not a folder; expected the Human3.6M exp-map folder "
                           "(pass --root DIR)")
+    if cfg.data.handover_fraction:
+        from unimask.data.dynamic_handover import split_files
+
+        where = "--handover-root" if args.handover_root is not None else f"{args.config}: data.handover_root"
+        if not cfg.data.handover_root:
+            raise ConfigError(f"{args.config}: data.handover_fraction is {cfg.data.handover_fraction:g} but "
+                              "data.handover_root is empty; pass --handover-root DIR (the dataset's data/whole_motions)")
+        try:
+            split_files(Path(cfg.data.handover_root).expanduser(), "train")
+        except ValueError as err:
+            raise ConfigError(f"{where}: {err}") from None
     if args.resume and not (cfg.out_dir / "last.pt").is_file():
         raise FileNotFoundError(f"--resume: {cfg.out_dir / 'last.pt'} does not exist")
     command = "unimask " + " ".join(sys.argv[1:]) if sys.argv and "unimask" in sys.argv[0] else ""

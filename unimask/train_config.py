@@ -38,6 +38,11 @@ class DataConfig:
         synthetic_fraction: share of each batch drawn from built-in synthetic motions (co-training).
         synthetic_handovers: extra short reach-and-handover takes among the synthetic motions (more reach
             onsets to learn from; see ``unimask.data.synthetic.handover_sequences``).
+        handover_fraction: share of each batch drawn from the real handover takes' ``train`` split (both
+            people of each take, :func:`unimask.data.handover_motion.handover_sequences`); needs
+            ``handover_root``, world frame.
+        handover_root: the Dynamic Human-to-Human Handover Dataset's ``data/whole_motions`` folder;
+            ``--handover-root`` on the command line overrides it.
         random_yaw: rotate world-frame windows about the vertical by a random angle (augmentation).
         every_phase: also train on Human3.6M's other 25 Hz phase, the recorded frames between the protocol's
             (1, 3, 5, ...): twice the windows of the same motions (validation and tests keep phase 0).
@@ -51,6 +56,8 @@ class DataConfig:
     stride: int = 1
     synthetic_fraction: float = 0.0
     synthetic_handovers: int = 0
+    handover_fraction: float = 0.0
+    handover_root: str = ""
     random_yaw: bool = True
     every_phase: bool = False
     val_windows_per_take: int = 32
@@ -62,6 +69,12 @@ class DataConfig:
             raise ValueError(f"frame must be one of {', '.join(FRAMES)}, got {self.frame!r}")
         if not 0.0 <= self.synthetic_fraction <= 1.0:
             raise ValueError(f"synthetic_fraction must be in [0, 1], got {self.synthetic_fraction}")
+        if not 0.0 <= self.handover_fraction <= 1.0 - self.synthetic_fraction:
+            raise ValueError(f"handover_fraction must be in [0, 1 - synthetic_fraction] = [0, "
+                             f"{1.0 - self.synthetic_fraction:g}], got {self.handover_fraction}")
+        if self.handover_fraction and self.frame != "world":
+            raise ValueError("handover_fraction needs frame = \"world\": the takes' people walk, their root motion is "
+                             "the point")
         if self.t_pred < 1 or self.stride < 1:
             raise ValueError("t_pred and stride must be >= 1")
         if not 0 <= self.synthetic_handovers <= 10_000:
@@ -73,7 +86,8 @@ class OptimConfig:
     """Optimisation: AdamW, linear warm-up then cosine decay to ``final_lr_ratio`` × lr; the loss is MPJPE on
     ``loss_on`` entries plus ``velocity_weight`` × the same error on frame-to-frame differences, each entry
     weighted by (frames to the nearest visible one)^-``horizon_power``. With ``ema_decay`` > 0, validation and
-    the saved weights are an exponential moving average of the trained ones."""
+    the saved weights are an exponential moving average of the trained ones. ``hand_weight`` multiplies the
+    weight of both hands' joints (wrist, thumb and hand end): what a handover robot acts on."""
 
     steps: int = 20000
     batch_size: int = 128
@@ -86,8 +100,11 @@ class OptimConfig:
     velocity_weight: float = 0.0
     horizon_power: float = 0.0
     ema_decay: float = 0.0
+    hand_weight: float = 1.0
 
     def __post_init__(self) -> None:
+        if not 0 < self.hand_weight <= 100:
+            raise ValueError(f"hand_weight must be in (0, 100], got {self.hand_weight}")
         if not 0 <= self.horizon_power <= 3:
             raise ValueError(f"horizon_power must be in 0 .. 3, got {self.horizon_power}")
         if not 0 <= self.ema_decay < 1:
