@@ -296,3 +296,48 @@ def test_steps_csv_object_columns_are_the_simulations_object_at_every_step():
         np.testing.assert_array_equal([row["object_x"], row["object_y"], row["object_z"]], np.round(position, 6))
     carried = [r for r in records if r.phase == "carry"]
     assert carried and all(np.linalg.norm(r.object_true - r.ee) < 0.06 for r in carried)
+
+
+# -- the approach's pitch and the grasp point (the real givers' handover height) --
+
+def test_grasp_raise_keeps_the_palm_clear_of_the_objects_top_and_the_grasp_on_the_object():
+    from sim.tasks.handover import grasp_raise_m
+
+    half_width, half_height, palm = 0.025, 0.08, 0.0284  # the default object and the built-in Panda's palm
+    assert grasp_raise_m(0.0, half_width, half_height, palm) == 0.0  # horizontal: the palm clears the side
+    for pitch_deg in (10.0, 30.0, 45.0):
+        pitch = np.radians(pitch_deg)
+        raised = grasp_raise_m(pitch, half_width, half_height, palm)
+        assert 0.0 < raised <= half_height  # the fingers stay on the object, below its top
+        # the top edge on the robot's side, seen along the approach axis from the raised grasp point, is
+        # exactly at the palm's plane
+        top_edge = half_width * np.cos(pitch) + half_height * np.sin(pitch) - raised * np.sin(pitch)
+        assert top_edge == pytest.approx(palm)
+    assert grasp_raise_m(np.radians(30.0), 0.01, 0.01, palm) == 0.0  # a small object needs no raise
+
+
+def test_a_pitched_approach_points_down_at_the_human_with_the_fingers_closing_horizontally():
+    task = _task(HandoverConfig(approach_pitch_deg=30.0))
+    away, quat = task.approach_rotation(np.array([0.5, -0.05, 1.1]))
+    rotation = np.empty(9)
+    mujoco.mju_quat2Mat(rotation, quat)
+    x, y, z = rotation.reshape(3, 3).T
+    assert z @ away == pytest.approx(-1.0)  # the fingertips point along the approach, at the object
+    assert np.degrees(np.arcsin(-z[2])) == pytest.approx(30.0)  # tilted down by the pitch
+    assert y[2] == pytest.approx(0.0, abs=1e-12)  # finger travel horizontal: they close on an upright object
+    # the palm measured on the model (the built-in Panda: the hand's box 2.84 cm behind the grasp site)
+    assert task.grasp_point(np.zeros(3))[2] == pytest.approx(0.0665, abs=1e-3)
+
+
+def test_the_panda_cannot_hold_a_horizontal_grasp_at_its_shoulder_height_but_a_pitched_one():
+    # Where the real givers hold the object (seed 0 of the test takes: 0.46 m in front of the mount, 0.37 m
+    # above it), the horizontal approach runs the Panda's joints into their limits (joint 5's, with joint 1
+    # or 4's) and its IK ends centimetres off; tilted 30 deg down, onto the raised grasp point, it gets there.
+    object_centre = np.array([0.639, -0.055, 1.123])
+    errors = {}
+    for pitch in (0.0, 30.0):
+        task = _task(HandoverConfig(approach_pitch_deg=pitch))
+        _, quat = task.approach_rotation(object_centre)
+        command = task.arm.solve(task.grasp_point(object_centre), quat, gripper="open", iterations=400)
+        errors[pitch] = command.position_error
+    assert errors[0.0] > 0.008 and errors[30.0] < 0.003

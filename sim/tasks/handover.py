@@ -25,6 +25,10 @@ Where the object is: upright, its centre ``object_offset_m`` beyond the hand's e
 (wrist → hand end), so the human holds it at its near side and the robot grasps its far side. The robot
 computes the same point from the predicted wrist and hand end.
 
+How the gripper comes: from the robot's side, horizontal or tilted down by ``approach_pitch_deg``, its fingers
+closing horizontally (:meth:`HandoverTask.approach_rotation`); it grasps at :meth:`HandoverTask.grasp_point`,
+the object's centre, raised on a tilted approach until the palm clears the object's top (:func:`grasp_raise_m`).
+
 The built-in policy and the protocol of your own: :mod:`sim.tasks.handover_policy`.
 """
 
@@ -56,10 +60,46 @@ from sim.tasks.scene import build_scene
 from unimask.data.synthetic import Clip
 from unimask.skeleton import Skeleton
 
-__all__ = ["OUTCOMES", "HandoverConfig", "HandoverStep", "HandoverTask"]
+__all__ = ["OUTCOMES", "HandoverConfig", "HandoverStep", "HandoverTask", "grasp_raise_m", "palm_clearance_m"]
 
 OUTCOMES = ("success", "contact", "drop", "timeout")
 _UP = np.array([0.0, 0.0, 1.0])
+
+
+def grasp_raise_m(pitch_rad: float, half_width_m: float, half_height_m: float, palm_clearance_m: float) -> float:
+    """How far above an upright object's centre the gripper's grasp point goes [m] so that its palm clears the
+    object, the gripper tilted down by ``pitch_rad`` from horizontal.
+
+    The palm is a plane across the approach axis ``palm_clearance_m`` behind the grasp point. Tilted, the
+    palm comes down towards the object's top edge on the robot's side, which reaches
+    ``half_width cos(pitch) + half_height sin(pitch)`` along the axis from the centre (a box or cylinder; a
+    capsule's rounded top less); raising the grasp point by h moves the palm away by ``h sin(pitch)``. The
+    fingers then close on the object's upper part, never above its top. Horizontal (pitch 0) the palm clears
+    the object's side when ``half_width < palm_clearance`` and the grasp point stays at the centre.
+    """
+    reach = half_width_m * np.cos(pitch_rad) + half_height_m * np.sin(pitch_rad)
+    if reach <= palm_clearance_m or np.sin(pitch_rad) < 1e-6:
+        return 0.0
+    return float(min((reach - palm_clearance_m) / np.sin(pitch_rad), half_height_m))
+
+
+def palm_clearance_m(model: mujoco.MjModel, data: mujoco.MjData, ee_site: str, robot_geoms: set[int],
+                     finger_geoms: set[int], limit_m: float = 0.2) -> float:
+    """How far behind the grasp site, along the gripper's axis, its palm is [m]: a ray from the site back
+    along its -z (between the fingers) to the first robot geom that is not a finger (``limit_m`` if none)."""
+    site = model.site(ee_site).id
+    start, backwards = data.site_xpos[site].copy(), -data.site_xmat[site].reshape(3, 3)[:, 2]
+    hit = np.zeros(1, dtype=np.int32)
+    travelled = 0.0
+    while travelled < limit_m:  # step past geoms that are not the palm (a finger grazing the axis, the object)
+        distance = mujoco.mj_ray(model, data, start + backwards * travelled, backwards, None, 1, -1, hit)
+        if distance < 0 or travelled + distance >= limit_m:
+            return limit_m
+        travelled += distance
+        if int(hit[0]) in robot_geoms and int(hit[0]) not in finger_geoms:
+            return travelled
+        travelled += 1e-4
+    return limit_m
 
 
 class HandoverTask:
@@ -193,6 +233,7 @@ class HandoverTask:
         mujoco.mj_forward(self.model, self.data)
         self._start_at_ready_pose()
         self.ready_position = self.data.site(self.robot.ee_site).xpos.copy()
+        self._grasp_raise = self._measure_grasp_raise()
         self._setpoint = self.ready_position.copy()
         self.safety.reset()
         self.goal_time: float | None = None
@@ -244,6 +285,22 @@ class HandoverTask:
         mujoco.mj_forward(self.model, self.data)
         self.arm.reset()
 
+    def _measure_grasp_raise(self) -> float:
+        """The grasp point's height above the object's centre for this robot's palm and this object (see
+        :func:`grasp_raise_m`); 0 for a horizontal approach, whatever the palm."""
+        cfg = self.config
+        if cfg.approach_pitch_deg == 0.0:
+            return 0.0
+        fingers = {self.model.geom(name).id for name in self.robot.finger_geoms}
+        clearance = palm_clearance_m(self.model, self.data, self.robot.ee_site, self._robot_geom_set, fingers)
+        return grasp_raise_m(np.radians(cfg.approach_pitch_deg), cfg.object_radius_m, cfg.object_height_m / 2.0,
+                             clearance)
+
+    def grasp_point(self, object_centre: np.ndarray) -> np.ndarray:
+        """Where the gripper's grasp point goes on an object centred at ``object_centre`` [m]: the centre,
+        raised on a tilted approach so that the palm clears the object's top (:func:`grasp_raise_m`)."""
+        return object_centre + _UP * self._grasp_raise
+
     @property
     def done(self) -> bool:
         return self.outcome is not None
@@ -286,12 +343,16 @@ class HandoverTask:
         return bool(self.data.eq_active[self._weld])
 
     def approach_rotation(self, object_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Unit approach direction (object → robot, horizontal) and the gripper quaternion (w, x, y, z).
+        """Unit approach direction (object → gripper: towards the robot, and up by ``approach_pitch_deg``)
+        and the gripper quaternion (w, x, y, z).
 
-        Gripper frame: z (towards the fingertips) points at the human, y (finger travel) horizontal.
+        Gripper frame: z (towards the fingertips) points at the human, tilted down by the pitch; y (finger
+        travel) horizontal, so the fingers close on an upright object's sides whatever the pitch.
         """
-        away = np.append(self._robot_base_xy - object_world[:2], 0.0)
-        away /= max(np.linalg.norm(away), 1e-9)
+        towards_robot = np.append(self._robot_base_xy - object_world[:2], 0.0)
+        towards_robot /= max(np.linalg.norm(towards_robot), 1e-9)
+        pitch = np.radians(self.config.approach_pitch_deg)
+        away = towards_robot * np.cos(pitch) + _UP * np.sin(pitch)
         z = -away
         y = np.cross(_UP, z)
         y /= np.linalg.norm(y)

@@ -42,6 +42,11 @@ class HandoverConfig:
         pregrasp_m: stand-off of the pre-grasp point in front of the object [m].
         approach_tolerance_m: distance to the pre-grasp point at which the approach starts [m].
         grasp_distance_m: distance to the object's estimate at which the gripper closes [m].
+        approach_pitch_deg: the built-in approach tilted down from horizontal by this angle [deg] (the gripper
+            comes from the robot's side and above, its fingers still closing horizontally). 0: horizontal,
+            which the Panda's joint limits cannot hold at about its shoulder's height (0.25 ... 0.45 m above
+            its mount, where the real givers hold the object out); the grasp point is then raised on the
+            object so that the gripper's palm clears the object's top (:func:`sim.tasks.handover.grasp_raise_m`).
         object_offset_m: object centre beyond the hand's end joint, along the hand [m].
         object_shape: "cylinder", "box", "capsule" or "random" (drawn from the seed).
         object_radius_m: cylinder and capsule radius, half the box's width [m].
@@ -83,6 +88,7 @@ class HandoverConfig:
     pregrasp_m: float = 0.08
     approach_tolerance_m: float = 0.03
     grasp_distance_m: float = 0.025
+    approach_pitch_deg: float = 0.0
     object_offset_m: float = 0.10
     object_shape: str = "random"
     object_radius_m: float = 0.025
@@ -119,6 +125,7 @@ class HandoverConfig:
                             "drop_after_s": (0.0, 5.0, "[s]"), "drop_height_m": (0.0, 2.0, "[m]"),
                             "offer_distance_m": (0.0, 1.0, "[m]"), "pregrasp_m": (0.0, 0.5, "[m]"),
                             "approach_tolerance_m": (1e-3, 0.5, "[m]"), "grasp_distance_m": (1e-3, 0.2, "[m]"),
+                            "approach_pitch_deg": (0.0, 60.0, "[deg]"),
                             "object_offset_m": (0.0, 0.5, "[m]"), "object_radius_m": (0.005, 0.04, "[m]"),
                             "object_height_m": (0.02, 0.5, "[m]"), "object_mass_kg": (0.001, 5.0, "[kg]"),
                             "goal_m": (-1.0, 1.0, "[m]"), "goal_tolerance_m": (0.005, 0.5, "[m]"),

@@ -12,7 +12,7 @@ A policy is any class constructed with the task (``Policy(task)``) that has
 
 ``[handover] policy = "package.module:Class"`` runs one in a scenario (the built-in one by default). What a
 policy may read of the task, all public: ``task.config`` (:class:`HandoverConfig`), ``task.object_point``,
-``task.approach_rotation``, ``task.offered``, ``task.meeting_point``, ``task.fingers_shut``,
+``task.approach_rotation``, ``task.grasp_point``, ``task.offered``, ``task.meeting_point``, ``task.fingers_shut``,
 ``task.fingers_on_object``, ``task.hold_pose`` (None until the human lets go), ``task.carry_target``,
 ``task.ready_position``, ``task.predicted_hand`` (the hand's rows in a predicted pose). The truth (where
 the object really is) is not on that list: a policy that reads private task state cheats.
@@ -31,17 +31,20 @@ GRIPPER_COMMANDS = ("open", "closed")
 
 
 class HandoverPolicy:
-    """The built-in policy: five phases, the gripper approaching horizontally from the robot's side with its
-    fingers closing sideways. It owns its phase and its grasp target; the task owns the rules (when the
-    human lets go, contacts, drops, the goal: :mod:`sim.tasks.handover`).
+    """The built-in policy: five phases, the gripper approaching from the robot's side (horizontally, or tilted
+    down by ``approach_pitch_deg``) with its fingers closing sideways on the object's grasp point
+    (``task.grasp_point``: its centre, raised on a tilted approach so that the palm clears its top). It owns
+    its phase and its grasp target; the task owns the rules (when the human lets go, contacts, drops, the
+    goal: :mod:`sim.tasks.handover`).
 
     - "wait": hold the ready pose (``ready_m``: close to the robot's base, out of the human's reach path) until
       the hand is offered (its end ``offer_distance_m`` in front of the chest,
       towards the robot) now or, anticipating, in any forecast frame up to ``lookahead_s`` ahead;
-    - "reach": go to the pre-grasp point ``pregrasp_m`` in front of the object at the *meeting point*, where
-      the offered hand comes to rest. Without anticipation that is where the object is now; with it, the
-      first forecast frame up to ``lookahead_s`` at which the object is slower than ``rest_speed_mps`` (when
-      none is, where the object is now: the forecast does not say where the hand will stop);
+    - "reach": go to the pre-grasp point ``pregrasp_m`` back along the approach from the object's grasp point
+      at the *meeting point*, where the offered hand comes to rest. Without anticipation that is where the
+      object is now; with it, the first forecast frame up to ``lookahead_s`` at which the object is slower
+      than ``rest_speed_mps`` (when none is, where the object is now: the forecast does not say where the
+      hand will stop);
     - "approach": once at the pre-grasp point of the object's current estimate, move in onto it;
     - "close": within ``grasp_distance_m``, close the gripper and hold still; a miss (fingers shut on nothing)
       opens the gripper and goes back to "reach";
@@ -65,6 +68,7 @@ class HandoverPolicy:
         task, cfg = self.task, self.task.config
         object_now = task.object_point(percept.now, task.predicted_hand)
         away, quat = task.approach_rotation(object_now)
+        grasp_now = task.grasp_point(object_now)
         if task.hold_pose is not None:  # the human let go: the robot has the object
             position, held_quat = task.hold_pose
             if not cfg.carry:
@@ -77,22 +81,23 @@ class HandoverPolicy:
             self.phase, self._grasp_target = "wait", None  # a miss: open and start over
         offered_now = task.offered(percept.now)
         meeting = task.meeting_point(percept)
+        meeting = None if meeting is None else task.grasp_point(meeting)
         if meeting is None:
             self.phase = "wait"  # nothing offered (yet, or any more)
         elif self.phase == "wait":
             self.phase = "reach"
-        distance = np.linalg.norm(ee - object_now)
+        distance = np.linalg.norm(ee - grasp_now)
         if self.phase == "approach" and (distance > 2.0 * cfg.pregrasp_m or not offered_now):
             self.phase = "reach"  # the hand moved away
-        pregrasp_now = object_now + away * cfg.pregrasp_m
+        pregrasp_now = grasp_now + away * cfg.pregrasp_m
         if self.phase == "reach" and offered_now and np.linalg.norm(ee - pregrasp_now) < cfg.approach_tolerance_m:
             self.phase = "approach"
         if self.phase == "approach" and distance < cfg.grasp_distance_m:
             # Commit: close where the object is now and stay there, rather than chase a noisy estimate.
-            self.phase, self._grasp_target = "close", object_now
-            return object_now, quat, "closed"
+            self.phase, self._grasp_target = "close", grasp_now
+            return grasp_now, quat, "closed"
         if self.phase == "approach":
-            return object_now, quat, "open"
+            return grasp_now, quat, "open"
         if self.phase == "reach":
             return meeting + away * cfg.pregrasp_m, quat, "open"
         return task.ready_position, quat, "open"
