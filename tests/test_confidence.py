@@ -8,9 +8,10 @@ import pytest
 import torch
 
 from sim.predictors import CheckedPredictor, PredictorError
-from sim.tasks.forecast_log import ForecastLog, gaussian_crps
+from sim.tasks.forecast_log import ForecastLog
 from sim.tasks.perceiver import Percept
 from unimask.baselines import Kalman
+from unimask.hypotheses import gaussian_crps
 from unimask.online import StreamingPredictor
 from unimask.skeleton import h36m_skeleton
 

@@ -189,3 +189,85 @@ def test_eval_refuses_bad_real_handover_options(take_root, args, message, capsys
 def test_split_is_only_for_the_real_handovers(capsys):
     assert main(["eval", "--dataset", "synthetic", "--split", "test"]) == 2
     assert "--split is for --dataset dynamic_handover" in capsys.readouterr().err
+
+
+# --- a spread from hypotheses ------------------------------------------------------------------------
+
+
+class _Turning:
+    """A window predictor whose forecast depends on the heading: every future frame is the last observed one
+    plus 0.1 m along the window's +x axis, so turned copies disagree by a known amount."""
+
+    name = "turning"
+
+    def __call__(self, x, visible):
+        out = x.clone()
+        out[:, 10:] = x[:, 9:10] + torch.tensor([0.1, 0.0, 0.0])
+        return out
+
+
+def test_hypotheses_turn_back_and_spread_where_they_disagree():
+    from unimask.hypotheses import HypothesesPredictor
+
+    x = torch.randn(3, 35, 22, 3) * 0.1
+    visible = torch.zeros(3, 35, 22, dtype=torch.bool)
+    visible[:, :10] = True
+    mean, std = HypothesesPredictor(_Turning(), 4).with_spread(x, visible)
+    # The four turned answers are 0.1 m along +x, +z, -x, -z of the window: their mean is the last frame.
+    torch.testing.assert_close(mean[:, 10:], x[:, 9:10].expand(-1, 25, -1, -1), atol=1e-6, rtol=0)
+    torch.testing.assert_close(mean[:, :10], x[:, :10], atol=1e-6, rtol=0)  # observed frames: no disagreement
+    assert std[:, :10].abs().max() < 1e-6 and std[:, 10:, :, 1].abs().max() < 1e-6  # none vertically
+    expected = torch.tensor([0.1, 0.0, -0.1, 0.0]).std()  # x offsets of the four answers
+    torch.testing.assert_close(std[:, 10:, :, 0], torch.full((3, 25, 22), float(expected)), atol=1e-6, rtol=0)
+    scaled = HypothesesPredictor(_Turning(), 4, scale=np.full(35, 2.0)).with_spread(x, visible)[1]
+    torch.testing.assert_close(scaled, 2 * std)
+
+
+def test_the_fitted_scale_calibrates_a_too_narrow_gaussian():
+    from unimask.hypotheses import calibration, fit_scale
+
+    rng = np.random.default_rng(0)
+    error = rng.normal(0.0, 3.0, (4000, 2, 5))  # the truth spreads 3 x what the raw sigma says
+    raw = np.ones_like(error)
+    scale = fit_scale(error, raw)
+    np.testing.assert_allclose(scale, 3.0, rtol=0.07)
+    assert calibration(error, raw)["coverage90"] < 0.5
+    assert abs(calibration(error, scale[None, :, None] * raw)["coverage90"] - 0.9) < 0.02
+
+
+def test_calibrate_writes_the_spread_and_eval_scores_it(take_root, cache, tmp_path, monkeypatch, capsys):
+    from unimask.data import dynamic_handover as dh
+    from unimask.online import load_predictor
+
+    monkeypatch.setitem(dh.SPLITS, "val", ["motion_normal_810.pkl", "motion_normal_811.pkl"])
+    monkeypatch.setitem(dh.SPLITS, "test", ["motion_normal_810.pkl"])
+    out = tmp_path / "calibrated.pt"
+    assert main(["calibrate", "h36m-world", "--root", str(take_root), "--hypotheses", "4", "--out", str(out)]) == 0
+    meta = load_predictor(out, frame="world").meta
+    spread = meta["spread"]
+    assert spread["hypotheses"] == 4 and len(spread["scale"]) == meta["window"] and "no licence" in spread["fitted_on"]
+    assert spread["calibrated"]["1000"]["crps"] <= spread["raw"]["1000"]["crps"]  # fitted to minimise it
+    result_path = tmp_path / "r.json"
+    assert main(["eval", "--dataset", "dynamic_handover", "--root", str(take_root), "--frame", "world",
+                 "--predictor", "kalman", "--checkpoint", str(out), "--hypotheses", "4",
+                 "--json", str(result_path)]) == 0
+    import json
+
+    rows = json.loads(result_path.read_text())["rows"]
+    assert "calibration" not in rows["model"]  # a point forecast
+    for name in ("kalman", "model+4 hypotheses"):
+        cells = rows[name]["calibration"]["right_hand"]["400"]
+        assert 0 <= cells["coverage50"] <= cells["coverage90"] <= 1 and cells["crps_mm"] > 0
+
+
+def test_a_checkpoint_without_a_spread_says_how_to_make_one():
+    from unimask.hypotheses import from_checkpoint
+    from unimask.online import load_predictor
+
+    with pytest.raises(ValueError, match="unimask calibrate"):
+        from_checkpoint(load_predictor("h36m-world", frame="world"))
+
+
+def test_hypotheses_need_a_world_frame_checkpoint(capsys):
+    assert main(["eval", "--hypotheses", "4"]) == 2
+    assert "--hypotheses needs --checkpoint" in capsys.readouterr().err

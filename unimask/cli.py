@@ -50,7 +50,17 @@ def build_parser() -> CliParser:
     ev.add_argument("--seed", type=int_option(0), default=0, help="seed of the occlusion/completion masks")
     ev.add_argument("--frame", choices=("benchmark", "world"), default="benchmark",
                     help="benchmark: root zeroed (the published tables); world: root motion kept (the testbed)")
+    ev.add_argument("--hypotheses", type=int_option(2, 64),
+                    help="also score --checkpoint's forecast as the mean of this many turned hypotheses, with their "
+                         "spread (scaled as the checkpoint's calibration says, if it has one; else raw)")
     ev.add_argument("--json", type=Path, help="write the results here")
+
+    ca = sub.add_parser("calibrate", help="fit a world-frame checkpoint's forecast spread on real handover takes")
+    ca.add_argument("checkpoint", help="a checkpoint file or the name of a shipped one (e.g. h36m-world)")
+    ca.add_argument("--root", type=Path, required=True, help="the real handover dataset's data/whole_motions folder")
+    ca.add_argument("--split", choices=("train", "val"), default="val", help="the takes to fit on (default val)")
+    ca.add_argument("--hypotheses", type=int_option(2, 64), default=8, help="turned copies per window (default 8)")
+    ca.add_argument("--out", type=Path, required=True, help="the calibrated checkpoint to write")
 
     tr = sub.add_parser("train", help="train a model from a TOML config")
     tr.add_argument("config", type=Path, help="TOML file, e.g. configs/h36m-forecast.toml")
@@ -117,6 +127,8 @@ def _cmd_eval(args) -> None:
 
     if args.dataset == "lafan1":
         return _cmd_eval_lafan1(args)
+    if args.hypotheses and (args.checkpoint is None or args.frame != "world"):
+        raise UsageError("--hypotheses needs --checkpoint and --frame world (the hypotheses turn the world-frame window)")
     if len(args.transition) != 1:
         raise UsageError(f"--transition: --dataset {args.dataset} takes one length, got {len(args.transition)}")
     if args.dataset in ("h36m", "cmu") and args.root is None:
@@ -143,6 +155,13 @@ def _cmd_eval(args) -> None:
         predictors["model"] = model_predictor
         checkpoint_name = model_predictor.checkpoint_name
         t_obs, t_pred = int(model_predictor.meta["t_obs"]), int(model_predictor.meta["t_pred"])
+        if args.hypotheses:
+            from unimask.hypotheses import HypothesesPredictor
+
+            spread = model_predictor.meta.get("spread") or {}
+            scale = spread.get("scale", 1.0) if spread.get("hypotheses") == args.hypotheses else 1.0
+            predictors[f"model+{args.hypotheses} hypotheses"] = HypothesesPredictor(
+                model_predictor, args.hypotheses, scale)
         if args.task == "inbetween" and t_obs + args.transition[0] + 1 > model_predictor.window:
             raise UsageError(f"--transition {args.transition[0]}: {args.checkpoint} takes {model_predictor.window} "
                              f"frames, so at most {model_predictor.window - t_obs - 1}")
@@ -197,6 +216,25 @@ def _cmd_export(args) -> None:
           f"{max_difference(model, path):.1e} apart, in the checkpoint's units)")
 
 
+def _cmd_calibrate(args) -> None:
+    from unimask.checkpoints import resolve_checkpoint
+    from unimask.data.dynamic_handover import split_files
+    from unimask.hypotheses import calibrate_checkpoint
+
+    source = resolve_checkpoint(args.checkpoint)
+    check_output_file(args.out, "--out", inputs=[source])
+    split_files(args.root.expanduser(), args.split)  # a missing take is named before any work
+    command = shlex.join(["unimask", "calibrate", str(args.checkpoint), "--root", str(args.root), "--split", args.split,
+                          "--hypotheses", str(args.hypotheses), "--out", str(args.out)])
+    record = calibrate_checkpoint(str(source), args.root.expanduser(), args.out, split=args.split,
+                                  hypotheses=args.hypotheses, command=command)
+    for label in ("raw", "calibrated"):
+        cells = "  ".join(f"{h} ms: {v['coverage50']:.2f}/{v['coverage90']:.2f}/{v['crps']:.1f}"
+                          for h, v in record[label].items())
+        print(f"{label:>10} (coverage 50 % / 90 % / CRPS mm)  {cells}")
+    print(f"wrote {args.out}")
+
+
 def _cmd_curves(args) -> None:
     from unimask.plots import plot_training_curves
 
@@ -205,7 +243,7 @@ def _cmd_curves(args) -> None:
 
 
 COMMANDS = {"eval": _cmd_eval, "train": _cmd_train, "ensemble": _cmd_ensemble, "bench": _cmd_bench,
-            "curves": _cmd_curves, "export": _cmd_export}
+            "curves": _cmd_curves, "export": _cmd_export, "calibrate": _cmd_calibrate}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -146,6 +146,7 @@ def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Pr
     length = max(PROTOCOL_CONTEXT + spec.t_pred, window.stop)
     per_action = {name: {} for name in predictors}
     hand = {name: {} for name in predictors}  # the right hand's end alone, world frame
+    spread_scores = {name: [] for name, p in predictors.items() if hasattr(p, "with_spread")}
     hand_joint = list(skeleton.predicted).index(skeleton.index(HAND)) if spec.frame == "world" else None
     generator = torch.Generator().manual_seed(spec.seed)
     total = 0
@@ -160,7 +161,11 @@ def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Pr
         past_only[:, spec.t_obs :] = False
         for name, predictor in predictors.items():
             seen = visible if getattr(predictor, "uses_future", True) else past_only
-            pred = _predict_batched(predictor, x, seen, batch_size)
+            pred, std = _predict_batched(predictor, x, seen, batch_size)
+            if std is not None and spec.task != "inbetween":
+                future = slice(spec.t_obs, spec.t_obs + spec.t_pred)
+                truth_j = truth[:, future][:, :, list(skeleton.predicted)]
+                spread_scores[name].append((truth_j - pred[:, future], std[:, future]))
             if spec.frame == "benchmark":
                 scored, target = expand_to_full(pred, truth, skeleton, spec.t_obs - 1), truth
             else:  # the world frame scores the predicted joints only: the others move with the root there
@@ -179,6 +184,9 @@ def evaluate(spec: EvalSpec, sequences: list[Sequence], predictors: dict[str, Pr
     if hand_joint is not None:
         for name, rows in hand.items():
             result["rows"][name]["right_hand"] = _averaged(rows, actions)
+    for name, parts in spread_scores.items():
+        if parts:
+            result["rows"][name]["calibration"] = _calibration_at(spec, parts, hand_joint)
     key = "transition_frames" if spec.task == "inbetween" else "horizons_ms"
     result = {key: [spec.transition] if spec.task == "inbetween" else list(_horizons(spec)), **result}
     extra = {"occluded": {"occlusion": spec.occlusion}, "completion": {"completion_visible": spec.completion}}
@@ -202,13 +210,36 @@ def _windows(spec: EvalSpec, sequences: list[Sequence], length: int):
     return protocol_windows("cmu" if spec.dataset == "cmu" else "h36m", sequences, length)
 
 
+def _calibration_at(spec: EvalSpec, parts: list[tuple[np.ndarray, np.ndarray]], hand_joint: int | None) -> dict:
+    """Per protocol horizon, how the predictor's Gaussian spread covers the forecast's error on every predicted
+    joint axis (and on the right hand's alone): coverage of the 50 % and 90 % intervals, CRPS [mm]."""
+    from unimask.hypotheses import calibration
+
+    error = np.concatenate([e for e, _ in parts])
+    sigma = np.concatenate([s for _, s in parts])
+    out: dict[str, dict] = {"all": {}, "right_hand": {}}
+    for h, f in zip(_horizons(spec), horizon_frames(_horizons(spec), spec.fps)):
+        for key, joints in (("all", slice(None)), ("right_hand", [hand_joint] if hand_joint is not None else None)):
+            if joints is None:
+                continue
+            scores = calibration(error[:, f - 1, joints], sigma[:, f - 1, joints])
+            out[key][str(h)] = {"coverage50": round(scores["coverage50"], 4), "coverage90": round(scores["coverage90"], 4),
+                                "crps_mm": round(scores["crps"] * 1000.0, 2)}
+    return out
+
+
 @torch.no_grad()
-def _predict_batched(predictor: Predictor, x: torch.Tensor, visible: torch.Tensor, batch_size: int) -> np.ndarray:
-    outs = [predictor(x[i : i + batch_size], visible[i : i + batch_size]) for i in range(0, len(x), batch_size)]
-    pred = torch.cat(outs).double().numpy()
-    if not np.isfinite(pred).all():
+def _predict_batched(predictor: Predictor, x: torch.Tensor, visible: torch.Tensor,
+                     batch_size: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """Every frame's prediction, and its standard deviation when the predictor gives one (``with_spread``)."""
+    call = getattr(predictor, "with_spread", None)
+    outs = [call(x[i : i + batch_size], visible[i : i + batch_size]) if call else
+            (predictor(x[i : i + batch_size], visible[i : i + batch_size]), None) for i in range(0, len(x), batch_size)]
+    pred = torch.cat([mean for mean, _ in outs]).double().numpy()
+    std = None if call is None else torch.cat([s for _, s in outs]).double().numpy()
+    if not np.isfinite(pred).all() or (std is not None and not np.isfinite(std).all()):
         raise ValueError(f"predictor {getattr(predictor, 'name', predictor)!r} returned non-finite values")
-    return pred
+    return pred, std
 
 
 def _score(spec: EvalSpec, pred: np.ndarray, truth: np.ndarray) -> np.ndarray:

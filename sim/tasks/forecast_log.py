@@ -6,6 +6,7 @@ import numpy as np
 
 from sim.tasks.common import HORIZONS_MS
 from sim.tasks.perceiver import Percept
+from unimask.hypotheses import gaussian_crps
 
 __all__ = ["ForecastLog"]
 
@@ -125,19 +126,6 @@ class ForecastLog:
             out["coverage90"][str(h)] = round(float((z <= z90).mean()), 4)
             out["crps_mm"][str(h)] = round(1e3 * float(gaussian_crps(error, sigma).mean()), 3)
         return out
-
-
-def gaussian_crps(error: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """CRPS of a Gaussian N(0, sigma^2) forecast of ``error`` (truth minus mean), elementwise [units of error];
-    sigma 0 gives |error|."""
-    from scipy.stats import norm
-
-    sigma = np.asarray(sigma, dtype=float)
-    error = np.abs(np.asarray(error, dtype=float))
-    safe = np.maximum(sigma, 1e-12)
-    z = error / safe
-    crps = safe * (z * (2 * norm.cdf(z) - 1) + 2 * norm.pdf(z) - 1 / np.sqrt(np.pi))
-    return np.where(sigma > 0, crps, error)
 
 
 def _mean_mm(values: list[float]) -> float | None:
