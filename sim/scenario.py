@@ -141,6 +141,19 @@ class PredictorConfig:
     params: dict[str, Any] = field(default_factory=dict)
     runtime: str = "torch"
 
+    def _check_checkpoint_params(self) -> None:
+        """A checkpoint takes one parameter, ``spread = true``: its calibrated spread (``unimask calibrate``)."""
+        if self.name in PREDICTOR_NAMES or set(self.params) != {"spread"} or self.params["spread"] is not True:
+            raise ValueError(f"params: predictor {self.name!r} takes none; only the baselines and plug-ins do "
+                             f"({', '.join(BASELINES)}), and a checkpoint takes spread = true")
+        if self.runtime != "torch" or Path(self.name).suffix == ".onnx":
+            raise ValueError(f"params: spread = true needs the torch runtime and a checkpoint, not {self.name!r} "
+                             f"on {self.runtime}")
+        _, state = read_checkpoint(self.name, require=MODEL_KEYS)
+        if not state.get("spread"):
+            raise ValueError(f"params: spread = true, but checkpoint {self.name!r} has no calibrated spread; write "
+                             "one with `unimask calibrate CHECKPOINT --root DIR --out FILE`")
+
     def __post_init__(self) -> None:
         if self.runtime not in RUNTIMES:
             raise ValueError(f"runtime must be one of {', '.join(map(repr, RUNTIMES))}, got {self.runtime!r}")
@@ -148,11 +161,10 @@ class PredictorConfig:
             require_onnx()
         if is_plugin(self.name):
             return check_plugin_params(self.name, self.params)  # imports it: a missing class fails here
-        if self.params:
-            if self.name not in BASELINES:
-                raise ValueError(f"params: predictor {self.name!r} takes none; only the baselines and plug-ins "
-                                 f"do ({', '.join(BASELINES)})")
+        if self.params and self.name in BASELINES:
             make_baseline(self.name, **self.params)  # an unknown or out-of-range parameter fails here
+        elif self.params:
+            self._check_checkpoint_params()
         if self.name in PREDICTOR_NAMES or self.name in shipped_checkpoints():
             return
         if Path(self.name).suffix == ".onnx" and Path(self.name).is_file():  # an ONNX model: read it now

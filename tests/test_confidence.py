@@ -112,3 +112,51 @@ def test_calibration_is_scored_per_horizon(scale, calibrated):
         else:
             assert summary["coverage50"][h] < 0.25 and summary["coverage90"][h] < 0.5
     assert "coverage50" not in ForecastLog(np.arange(2), 25.0, 25.0).summary((80,))  # no spread, no score
+
+
+@pytest.fixture(scope="module")
+def calibrated_checkpoint(tmp_path_factory):
+    """The shipped h36m-world with a spread record (2 hypotheses, scale 1.5), as `unimask calibrate` writes."""
+    from unimask.checkpoints import read_checkpoint, save_checkpoint
+
+    _, state = read_checkpoint("h36m-world")
+    path = tmp_path_factory.mktemp("ckpt") / "calibrated.pt"
+    save_checkpoint(path, {**state, "spread": {"method": "yaw hypotheses", "hypotheses": 2,
+                                               "scale": [1.5] * int(state["window"])}})
+    return path
+
+
+def test_a_calibrated_checkpoint_streams_its_spread(calibrated_checkpoint):
+    from sim.tasks.perceiver import make_predictor
+
+    skeleton = h36m_skeleton(22)
+    stream = make_predictor(str(calibrated_checkpoint), skeleton, params={"spread": True})
+    plain = make_predictor(str(calibrated_checkpoint), skeleton)
+    rng = np.random.default_rng(0)
+    pose = rng.normal(0.0, 0.2, (22, 3)) + [0.0, 1.0, 0.0]
+    for i in range(10):
+        for s in (stream, plain):
+            s.step(pose + 0.01 * i, np.ones(22, bool), i / 25.0)
+    std = stream.spread()
+    assert std.shape == (25, 22, 3) and np.isfinite(std).all() and std.max() > 0
+    assert plain.spread() is None
+
+
+@pytest.mark.parametrize("params, message", [
+    ({"spread": True}, "has no calibrated spread"),  # the shipped h36m-world has none
+    ({"spread": 1}, "a checkpoint takes spread = true"),
+    ({"hypotheses": 8}, "a checkpoint takes spread = true"),
+])
+def test_checkpoint_params_are_checked_when_the_scenario_loads(params, message):
+    from sim.scenario import PredictorConfig
+
+    with pytest.raises(ValueError, match=message):
+        PredictorConfig(name="h36m-world", params=params)
+
+
+def test_a_calibrated_checkpoint_takes_spread_in_a_scenario(calibrated_checkpoint):
+    from sim.scenario import PredictorConfig
+
+    PredictorConfig(name=str(calibrated_checkpoint), params={"spread": True})  # accepted
+    with pytest.raises(ValueError, match="torch runtime"):
+        PredictorConfig(name=str(calibrated_checkpoint), params={"spread": True}, runtime="onnxruntime")

@@ -56,8 +56,12 @@ class Prediction(NamedTuple):
 def _predictor_key(predictor) -> tuple:
     """What makes two predictors interchangeable in one batched call: the checkpoint, or the baseline and
     its parameters."""
+    from unimask.hypotheses import HypothesesPredictor
+
     if isinstance(predictor, ModelPredictor):
         return ("model", type(predictor).__name__, str(predictor.meta.get("path")))
+    if isinstance(predictor, HypothesesPredictor):
+        return ("hypotheses", predictor.hypotheses, _predictor_key(predictor.predictor), predictor.scale.tolist())
     return (type(predictor).__name__, tuple(sorted((k, repr(v)) for k, v in vars(predictor).items())))
 
 

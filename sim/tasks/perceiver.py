@@ -47,20 +47,23 @@ def make_predictor(name: str, skeleton: Skeleton, t_obs: int = 10, t_pred: int =
     if name in ORACLES:
         raise ValueError(f"{name!r} is not a streaming predictor: it reads the true motion of a replay, so build "
                          "it with make_perceiver(..., replay=...)")
-    if params:
-        raise ValueError(f"predictor {name!r} takes no parameters; got {', '.join(params)}")
+    spread = bool((params or {}).get("spread"))
+    if params and set(params) != {"spread"}:
+        raise ValueError(f"predictor {name!r} takes no parameters but spread = true; got {', '.join(params)}")
     try:
-        return _streaming_checkpoint(name, skeleton, runtime)
+        return _streaming_checkpoint(name, skeleton, runtime, spread)
     except FileNotFoundError:
         raise FileNotFoundError(f"unknown predictor {name!r}; expected one of {', '.join(BASELINES)}, a shipped "
                                 f"checkpoint ({', '.join(shipped_checkpoints()) or 'none yet'}) or a file") from None
 
 
-def _streaming_checkpoint(name: str, skeleton: Skeleton, runtime: str = "torch") -> StreamingPredictor:
+def _streaming_checkpoint(name: str, skeleton: Skeleton, runtime: str = "torch",
+                          spread: bool = False) -> StreamingPredictor:
     """A streaming predictor on a checkpoint (or an ONNX model: always on ONNX Runtime), its model read once
     per process: every episode (a Gymnasium env's reset, a vector env's copies) builds its own stream around
     the same read-only model in eval mode, instead of reading and building it again (80 ms of the 300 ms a
-    handover task took to build)."""
+    handover task took to build). ``spread``: the forecast is the mean of the checkpoint's calibrated
+    hypotheses, with their spread (:mod:`unimask.hypotheses`)."""
     path = resolve_checkpoint(name).resolve()
     stat = path.stat()  # a rewritten file has another mtime or size, and is read again
     key = (str(path), stat.st_mtime_ns, stat.st_size, skeleton.name, skeleton.joint_names, tuple(skeleton.parents),
@@ -70,6 +73,10 @@ def _streaming_checkpoint(name: str, skeleton: Skeleton, runtime: str = "torch")
             _MODELS.pop(next(iter(_MODELS)))
         _MODELS[key] = (OnnxPredictor(path).check_use("world", skeleton) if path.suffix == ".onnx"
                         else load_predictor(path, skeleton=skeleton, frame="world", runtime=runtime))
+    if spread:
+        from unimask.hypotheses import from_checkpoint
+
+        return StreamingPredictor.from_predictor(from_checkpoint(_MODELS[key]))
     return StreamingPredictor.from_predictor(_MODELS[key])
 
 
