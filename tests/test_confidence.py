@@ -160,3 +160,61 @@ def test_a_calibrated_checkpoint_takes_spread_in_a_scenario(calibrated_checkpoin
     PredictorConfig(name=str(calibrated_checkpoint), params={"spread": True})  # accepted
     with pytest.raises(ValueError, match="torch runtime"):
         PredictorConfig(name=str(calibrated_checkpoint), params={"spread": True}, runtime="onnxruntime")
+
+
+class _FakeReceiverTask:
+    """What GivingPolicy reads of the robot-to-human task: a meeting frame 10 ahead at (1, 0, 1), the hand
+    now at (0.5, 0, 1), and a forecast spread of the receiving hand set by the test."""
+
+    ready_position = np.array([0.3, 0.0, 1.0])
+    taken = False
+
+    def __init__(self, commit_sigma_m: float, replan_m: float = 0.0, sigma: float | None = 0.05) -> None:
+        from sim.tasks.handover_config import HandoverConfig
+
+        self.config = HandoverConfig(commit_sigma_m=commit_sigma_m, replan_m=replan_m)
+        self.sigma, self.point = sigma, np.array([1.0, 0.0, 1.0])
+
+    def approach_rotation(self, _point):
+        return np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+
+    def meeting_frame(self, _percept):
+        return 10, self.point
+
+    def reacting_point(self, _percept):
+        return np.array([0.5, 0.0, 1.0])
+
+    def hand_spread(self, _percept, frame):
+        return None if self.sigma is None else (0.0 if frame == 0 else self.sigma)
+
+
+@pytest.mark.parametrize("sigma, share", [(0.0, 1.0), (0.05, 0.5), (0.5, 0.05 ** 2 / (0.05 ** 2 + 0.25)),
+                                          (None, 1.0)])
+def test_the_giving_policy_commits_as_far_as_the_spread_allows(sigma, share):
+    from sim.tasks.handover_to_human import GivingPolicy
+
+    policy = GivingPolicy(_FakeReceiverTask(commit_sigma_m=0.05, sigma=sigma))
+    target, _, gripper = policy(None, np.zeros(3))
+    # From reacting's point (0.5, 0, 1) the share `share` of the way to the forecast point (1, 0, 1).
+    np.testing.assert_allclose(target, [0.5 + 0.5 * share, 0.0, 1.0], atol=1e-12)
+    assert gripper == "open" and policy.phase == "bring"
+
+
+def test_an_uninformative_forecast_leaves_the_giving_policy_reacting():
+    from sim.tasks.handover_to_human import GivingPolicy
+
+    policy = GivingPolicy(_FakeReceiverTask(commit_sigma_m=0.05, sigma=10.0))  # a spread of 10 m: no information
+    target, _, _ = policy(None, np.zeros(3))
+    np.testing.assert_allclose(target, [0.5, 0.0, 1.0], atol=1e-4)  # where reacting goes
+
+
+def test_the_giving_policy_keeps_its_target_within_the_replanning_distance():
+    from sim.tasks.handover_to_human import GivingPolicy
+
+    task = _FakeReceiverTask(commit_sigma_m=0.0, replan_m=0.05)
+    policy = GivingPolicy(task)
+    first = policy(None, np.zeros(3))[0].copy()
+    task.point = task.point + [0.03, 0.0, 0.0]  # jitter under 5 cm: kept
+    np.testing.assert_array_equal(policy(None, np.zeros(3))[0], first)
+    task.point = task.point + [0.03, 0.0, 0.0]  # now 6 cm away: replanned
+    np.testing.assert_allclose(policy(None, np.zeros(3))[0], task.point)

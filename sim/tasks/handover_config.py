@@ -67,6 +67,13 @@ class HandoverConfig:
             contact [s].
         reach_m: robot-to-human: the built-in policy brings the object only to points this near the robot's
             base (its workspace) [m].
+        commit_sigma_m: robot-to-human, a predictor with a spread: how sure the forecast meeting point must be
+            for the built-in policy to commit to it. It goes that share w = c^2 / (c^2 + sigma^2) of the way
+            from where reacting would go to the forecast point (sigma: the receiving hand's forecast spread
+            there, c this key), so a sure forecast is followed and an unsure one falls back to reacting; 0
+            ignores the spread (every forecast followed as sure) [m].
+        replan_m: robot-to-human: the built-in policy keeps its target until the new one is this far from it
+            (hysteresis against replanning on every step's jitter); 0 replans every step [m].
     """
 
     hand: Literal["right", "left"] = "right"
@@ -89,6 +96,8 @@ class HandoverConfig:
     approach_tolerance_m: float = 0.03
     grasp_distance_m: float = 0.025
     approach_pitch_deg: float = 0.0
+    grasp_depth_m: float = 0.0
+    close_rest_s: float = 0.0
     object_offset_m: float = 0.10
     object_shape: str = "random"
     object_radius_m: float = 0.025
@@ -102,6 +111,8 @@ class HandoverConfig:
     take_s: float = 0.04
     after_take_s: float = 1.0
     reach_m: float = 0.80
+    commit_sigma_m: float = 0.0
+    replan_m: float = 0.0
 
     def draw_object(self, seed: int) -> tuple[str, float]:
         """The object of episode ``seed``: its shape ("random" drawn first) and its mass [kg]."""
@@ -126,10 +137,12 @@ class HandoverConfig:
                             "offer_distance_m": (0.0, 1.0, "[m]"), "pregrasp_m": (0.0, 0.5, "[m]"),
                             "approach_tolerance_m": (1e-3, 0.5, "[m]"), "grasp_distance_m": (1e-3, 0.2, "[m]"),
                             "approach_pitch_deg": (0.0, 60.0, "[deg]"),
+                            "grasp_depth_m": (0.0, 0.1, "[m]"), "close_rest_s": (0.0, 2.0, "[s]"),
                             "object_offset_m": (0.0, 0.5, "[m]"), "object_radius_m": (0.005, 0.04, "[m]"),
                             "object_height_m": (0.02, 0.5, "[m]"), "object_mass_kg": (0.001, 5.0, "[kg]"),
                             "goal_m": (-1.0, 1.0, "[m]"), "goal_tolerance_m": (0.005, 0.5, "[m]"),
                             "goal_hold_s": (0.0, 5.0, "[s]"), "ready_m": (0.0, 1.0, "[m]"),
                             "ik_human_clearance_m": (0.0, 0.5, "[m]"), "ik_table_clearance_m": (0.0, 0.5, "[m]"),
                             "take_distance_m": (0.01, 0.5, "[m]"), "take_s": (0.0, 2.0, "[s]"),
-                            "after_take_s": (0.0, 5.0, "[s]"), "reach_m": (0.2, 1.5, "[m]")})
+                            "after_take_s": (0.0, 5.0, "[s]"), "reach_m": (0.2, 1.5, "[m]"),
+                            "commit_sigma_m": (0.0, 1.0, "[m]"), "replan_m": (0.0, 0.5, "[m]")})

@@ -42,8 +42,14 @@ OUTCOMES_TO_HUMAN = ("success", "contact", "missed")
 class GivingPolicy:
     """The built-in robot-to-human policy: "wait" holding the object at the ready pose until the receiving
     hand (now, or anticipating, in the forecast up to ``lookahead_s``) comes within ``reach_m`` of the base;
-    "bring" the object to the meeting point (:meth:`HandoverToHumanTask.meeting_point`); "retreat" to the
-    ready pose once the receiver has it."""
+    "bring" the object to the meeting point (:meth:`HandoverToHumanTask.meeting_frame`); "retreat" to the
+    ready pose once the receiver has it.
+
+    With a predictor that gives a spread and ``commit_sigma_m`` > 0, the target is hedged: the policy goes the
+    share w = c^2 / (c^2 + sigma^2) of the way from where reacting would go (the hand's point now when in
+    reach, else the ready pose) to the forecast meeting point, sigma being the hand's forecast spread at that
+    frame. A sure forecast is followed; an unsure one falls back to reacting, so an uninformative predictor
+    (a wide spread) acts as reacting does. ``replan_m`` keeps the target until the new one moves that far."""
 
     PHASES = ("wait", "bring", "retreat")
 
@@ -53,6 +59,8 @@ class GivingPolicy:
 
     def reset(self) -> None:
         self.phase = "wait"
+        self._target: np.ndarray | None = None
+        self.commitment: float | None = None  # w of the last hedged step (1: the forecast followed)
 
     def __call__(self, percept: Percept, ee: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
         task = self.task
@@ -60,9 +68,25 @@ class GivingPolicy:
         if task.taken:
             self.phase = "retreat"
             return task.ready_position, quat, "open"
-        meeting = task.meeting_point(percept)
-        self.phase = "wait" if meeting is None else "bring"
-        return (task.ready_position if meeting is None else meeting), quat, "open"
+        found = task.meeting_frame(percept)
+        self.phase = "wait" if found is None else "bring"
+        target = task.ready_position if found is None else self._hedged(percept, *found)
+        return self._kept(target), quat, "open"
+
+    def _hedged(self, percept: Percept, frame: int, point: np.ndarray) -> np.ndarray:
+        c = self.task.config.commit_sigma_m
+        sigma = self.task.hand_spread(percept, frame)
+        if not c or sigma is None:
+            return point
+        self.commitment = c**2 / (c**2 + sigma**2)
+        reacting = self.task.reacting_point(percept)
+        return reacting + self.commitment * (point - reacting)
+
+    def _kept(self, target: np.ndarray) -> np.ndarray:
+        """Hysteresis: the last target until the new one is ``replan_m`` away from it."""
+        if self._target is None or np.linalg.norm(target - self._target) >= self.task.config.replan_m:
+            self._target = np.array(target, dtype=float)
+        return self._target
 
 
 class HandoverToHumanTask(HandoverTask):
@@ -108,11 +132,12 @@ class HandoverToHumanTask(HandoverTask):
         human, robot = pair
         return human.rsplit("/", 1)[-1] in self._hand_bodies and robot in self._gripper_geoms
 
-    def meeting_point(self, percept: Percept) -> np.ndarray | None:
-        """Where to bring the object (world [m]), or None to wait: of the receiving hand's holding points now
-        and (anticipating) in the forecast up to ``lookahead_s``, those within ``reach_m`` of the base; the first
-        the object can reach at ``max_speed_mps`` by that frame's time (an interception), else the last of them
-        (head towards where the hand is going). Without anticipation: the hand's point now, when in reach."""
+    def meeting_frame(self, percept: Percept) -> tuple[int, np.ndarray] | None:
+        """(frame, point): where to bring the object (world [m]) and the forecast frame it belongs to (0: now),
+        or None to wait. Of the receiving hand's holding points now and (anticipating) in the forecast up to
+        ``lookahead_s``, those within ``reach_m`` of the base; the first the object can reach at
+        ``max_speed_mps`` by that frame's time (an interception), else the last of them (head towards where
+        the hand is going). Without anticipation: the hand's point now, when in reach."""
         cfg = self.config
         frames = [percept.now] + (list(percept.future[: self.lookahead_frames]) if cfg.anticipation else [])
         base = self.data.body(self.robot.base_body).xpos
@@ -120,8 +145,30 @@ class HandoverToHumanTask(HandoverTask):
                     if np.linalg.norm(p - base) <= cfg.reach_m]
         for k, point in in_reach:
             if np.linalg.norm(point - self._setpoint) <= cfg.max_speed_mps * k / self.perceiver.fps + cfg.take_distance_m:
-                return point
-        return in_reach[-1][1] if in_reach else None
+                return k, point
+        return in_reach[-1] if in_reach else None
+
+    def meeting_point(self, percept: Percept) -> np.ndarray | None:
+        """The point of :meth:`meeting_frame`, or None to wait."""
+        found = self.meeting_frame(percept)
+        return None if found is None else found[1]
+
+    def reacting_point(self, percept: Percept) -> np.ndarray:
+        """Where reacting brings the object: the receiving hand's holding point now when within ``reach_m``
+        of the base, else the ready pose."""
+        point = self.object_point(percept.now, self._predicted_joints)
+        base = self.data.body(self.robot.base_body).xpos
+        return point if np.linalg.norm(point - base) <= self.config.reach_m else self.ready_position
+
+    def hand_spread(self, percept: Percept, frame: int) -> float | None:
+        """The forecast's spread of the receiving hand's end at forecast ``frame`` (the root of the summed
+        per-axis variances [m]); 0 now, None when the predictor gives no spread."""
+        if percept.future_std is None:
+            return None
+        if frame == 0:
+            return 0.0
+        end = self._predicted_joints[list(self._joints)[1]]
+        return float(np.linalg.norm(percept.future_std[frame - 1, end]))
 
     def sense(self):
         t = self.step_index * self.dt
