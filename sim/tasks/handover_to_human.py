@@ -61,6 +61,8 @@ class GivingPolicy:
         self.phase = "wait"
         self._target: np.ndarray | None = None
         self.commitment: float | None = None  # w of the last hedged step (1: the forecast followed)
+        self.decision: tuple[int, np.ndarray] | None = None  # (frame, forecast point) when the target changed
+        self._previous: np.ndarray | None = None
 
     def __call__(self, percept: Percept, ee: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
         task = self.task
@@ -71,7 +73,11 @@ class GivingPolicy:
         found = task.meeting_frame(percept)
         self.phase = "wait" if found is None else "bring"
         target = task.ready_position if found is None else self._hedged(percept, *found)
-        return self._kept(target), quat, "open"
+        kept = self._kept(target)
+        moved = self._previous is None or np.linalg.norm(kept - self._previous) > 1e-6
+        self.decision = found if found is not None and moved else None
+        self._previous = kept
+        return kept, quat, "open"
 
     def _hedged(self, percept: Percept, frame: int, point: np.ndarray) -> np.ndarray:
         c = self.task.config.commit_sigma_m
@@ -117,6 +123,9 @@ class HandoverToHumanTask(HandoverTask):
         self.taken, self.take_time, self._near_s = False, None, 0.0
         self.hand_gripper_contact_steps = 0
         self.min_miss_distance = np.inf
+        self._decisions: list[tuple[float, int, np.ndarray]] = []  # (t, forecast frame, forecast meeting point)
+        self._hand_in_reach_s = self._setoff_s = None
+        self.abandoned_starts, self._last_phase = 0, "wait"
         self._hold_at_gripper()
         mujoco.mj_forward(self.model, self.data)
 
@@ -184,7 +193,42 @@ class HandoverToHumanTask(HandoverTask):
 
     def step(self, percept: Percept | None = None) -> HandoverStep:
         record = super().step(percept)
+        self._track_decisions(record.t)
         return record._replace(human_holds=self.taken)
+
+    def _track_decisions(self, t: float) -> None:
+        """What the policy decided and when, for the metrics of what the task uses: when the true hand came in
+        reach, when the robot set off ("bring"), starts abandoned (back to "wait" before the transfer), and
+        each new target's forecast meeting point (a policy that exposes ``decision``, as the built-in)."""
+        base = self.data.body(self.robot.base_body).xpos
+        if self._hand_in_reach_s is None and np.linalg.norm(self._hand_point - base) <= self.config.reach_m:
+            self._hand_in_reach_s = t
+        phase = self.phase
+        if phase == "bring" and self._setoff_s is None:
+            self._setoff_s = t
+        self.abandoned_starts += self._last_phase == "bring" and phase == "wait" and not self.taken
+        self._last_phase = phase
+        decision = getattr(self.policy, "decision", None)
+        if decision is not None and not self.taken:
+            self._decisions.append((t, int(decision[0]), np.array(decision[1], dtype=float)))
+
+    def _decision_metrics(self) -> dict:
+        """The forecast meeting point's error [m] against where the true hand's holding point was at that
+        frame's time, over the policy's decisions (mean) and at the first (set-off); the set-off delay [s]
+        after the true hand came in reach (negative: the robot set off before, anticipating)."""
+        errors = []
+        now = self.step_index * self.dt
+        for t, frame, point in self._decisions:
+            self.replay.set_time(t + frame / self.perceiver.fps)
+            errors.append(float(np.linalg.norm(point - self.object_point(self.replay.joint_positions_world(),
+                                                                           self._joints))))
+        self.replay.set_time(now)
+        delay = (None if self._setoff_s is None or self._hand_in_reach_s is None
+                 else self._setoff_s - self._hand_in_reach_s)
+        return {"decisions": len(errors), "meeting_error_m": _round(np.mean(errors) if errors else None),
+                "meeting_error_at_setoff_m": _round(errors[0] if errors else None),
+                "hand_in_reach_s": _round(self._hand_in_reach_s), "setoff_s": _round(self._setoff_s),
+                "setoff_delay_s": _round(delay), "abandoned_starts": self.abandoned_starts}
 
     def _apply_rules(self, t: float) -> None:
         cfg = self.config
@@ -220,4 +264,5 @@ class HandoverToHumanTask(HandoverTask):
             "contact_before_s": _round(self.clip.events.get("contact")),
             "miss_distance_m": _round(self.min_miss_distance if np.isfinite(self.min_miss_distance) else None),
             "hand_gripper_contact_steps": self.hand_gripper_contact_steps,
+            **self._decision_metrics(),
         }

@@ -1,0 +1,51 @@
+"""Metrics of what the robot-to-human task uses: the forecast meeting point's error at the policy's decisions,
+the set-off delay after the true hand comes in reach, and starts abandoned (issue 31, item 4). The take is the
+one tests/test_dynamic_handover.py writes in the dataset's format."""
+
+from __future__ import annotations
+
+import pytest
+from test_dynamic_handover import _receiver_task, giver_take  # noqa: F401 - giver_take is a fixture
+
+
+def _run(task):
+    while not task.done:
+        task.step()
+    return task.metrics()
+
+
+def test_the_oracle_decides_once_on_the_true_meeting_point(giver_take):  # noqa: F811
+    metrics = _run(_receiver_task(giver_take))
+    assert metrics["decisions"] >= 1 and metrics["abandoned_starts"] == 0
+    # The oracle's forecast is the replay itself: its meeting point is where the hand is at that frame's time
+    # (up to the perceiver's frame interpolation).
+    assert metrics["meeting_error_m"] < 0.01 and metrics["meeting_error_at_setoff_m"] < 0.01
+    assert metrics["setoff_delay_s"] == pytest.approx(metrics["setoff_s"] - metrics["hand_in_reach_s"])
+
+
+def test_reacting_sets_off_no_earlier_than_the_hand_comes_in_reach(giver_take):  # noqa: F811
+    from sim.scenario import build_task, parse_scenario
+
+    data = {"scenario": {"name": "to_human", "task": "handover_to_human"},
+            "motion": {"source": "dynamic_handover", "split": "test"}, "predictor": {"name": "zero-velocity"},
+            "handover": {"object_offset_m": 0.15}}
+    metrics = _run(build_task(parse_scenario(data, "to_human.toml")[0], 0, giver_take))
+    if metrics["setoff_s"] is not None:  # reacting moves only for a hand that is in reach now
+        assert metrics["setoff_delay_s"] >= -1e-9
+
+
+def test_a_start_abandoned_is_counted(giver_take, monkeypatch):  # noqa: F811
+    task = _receiver_task(giver_take)
+    calls = {"n": 0}
+    near = task.ready_position + [0.05, 0.0, 0.0]
+
+    def flicker(percept):  # a meeting point for 5 steps, then none for 5, ...
+        calls["n"] += 1
+        return (0, near) if (calls["n"] // 5) % 2 == 0 else None
+
+    monkeypatch.setattr(task, "meeting_frame", flicker)
+    for _ in range(40):
+        if task.done:
+            break
+        task.step()
+    assert task.metrics()["abandoned_starts"] == 4  # on for calls 1-4, 10-14, 20-24, 30-34; off after each
