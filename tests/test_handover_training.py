@@ -271,3 +271,15 @@ def test_a_checkpoint_without_a_spread_says_how_to_make_one():
 def test_hypotheses_need_a_world_frame_checkpoint(capsys):
     assert main(["eval", "--hypotheses", "4"]) == 2
     assert "--hypotheses needs --checkpoint" in capsys.readouterr().err
+
+
+def test_a_finished_run_writes_its_final_weights_alone(tmp_path):
+    from unimask.checkpoints import read_checkpoint
+    from unimask.train import train
+
+    cfg = TrainConfig(name="tiny-final", out=str(tmp_path / "run"), val_every=2,
+                      data=DataConfig(dataset="synthetic", frame="world"),
+                      optim=OptimConfig(steps=2, batch_size=4, warmup_steps=0))
+    train(cfg, progress=False)
+    _, state = read_checkpoint(tmp_path / "run" / "final.pt")
+    assert state["step"] == 2 and "optimizer" not in state and "model" in state

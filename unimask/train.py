@@ -299,6 +299,8 @@ def train(cfg: TrainConfig, *, device: str = "cpu", precision: str = "fp32", res
                                           "--resume")
             if world > 1:
                 dist.barrier()
+        if rank == 0 and stop_at == cfg.optim.steps and stop_at > start:  # the schedule's end, weights only
+            save_checkpoint(out / "final.pt", checkpoint_payload(scored, cfg, skeleton, meta))
     wall = time.perf_counter() - t_start
     if world > 1:
         dist.destroy_process_group()
