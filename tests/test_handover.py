@@ -341,3 +341,23 @@ def test_the_panda_cannot_hold_a_horizontal_grasp_at_its_shoulder_height_but_a_p
         command = task.arm.solve(task.grasp_point(object_centre), quat, gripper="open", iterations=400)
         errors[pitch] = command.position_error
     assert errors[0.0] > 0.008 and errors[30.0] < 0.003
+
+
+def test_a_grasp_depth_lowers_the_grasp_point_and_still_clears_the_palm():
+    # Held grasp_depth_m nearer the fingertips, the object's top edge (robot's side) stays in the palm's plane with
+    # the grasp point depth / sin(pitch) lower on the object; 0 leaves the grasp point where it was.
+    pitch, depth, centre = 30.0, 0.01, np.array([0.6, -0.05, 1.1])
+    plain = _task(HandoverConfig(approach_pitch_deg=pitch))
+    deep = _task(HandoverConfig(approach_pitch_deg=pitch, grasp_depth_m=depth))
+    away, _ = deep.approach_rotation(centre)
+    lowered = plain._grasp_raise - deep._grasp_raise
+    assert lowered == pytest.approx(depth / np.sin(np.radians(pitch)))
+    np.testing.assert_allclose(deep.grasp_point(centre), centre + np.array([0, 0, deep._grasp_raise]) + away * depth)
+    cfg = deep.config
+    towards_robot = np.append(away[:2], 0.0) / np.linalg.norm(away[:2])
+    top_edge = centre + towards_robot * cfg.object_radius_m + np.array([0, 0, cfg.object_height_m / 2])
+    # along the approach, the top edge is as far behind the grasp point as the palm is, raised or held deeper
+    # (the deep grasp point is the gripper's site, so its palm is depth further from the object's axis)
+    assert (top_edge - plain.grasp_point(centre)) @ away == pytest.approx((top_edge - deep.grasp_point(centre)) @ away)
+    assert np.array_equal(_task(HandoverConfig(approach_pitch_deg=pitch, grasp_depth_m=0.0)).grasp_point(centre),
+                          plain.grasp_point(centre))

@@ -86,3 +86,62 @@ def test_a_policy_returning_nonsense_is_named_with_what_was_expected():
                         HandoverConfig(policy=f"{__name__}:JunkPolicy"))
     with pytest.raises(ValueError, match="policy JunkPolicy: target must be 3 finite numbers"):
         task.step()
+
+
+# -- closing only on an object at rest (handover.close_rest_s) --
+
+def test_rest_velocity_passes_a_still_object_seen_with_5_mm_noise_and_fails_one_moving_at_0_2_mps():
+    from sim.tasks.handover_policy import rest_velocity
+
+    dt, frames, rest_speed = 0.04, 9, 0.1  # close_rest_s 0.32 at 25 Hz: 9 estimates, rest_speed_mps 0.1
+    rng = np.random.default_rng(0)
+    line = np.outer(np.arange(frames) * dt, [0.2, 0.0, 0.0])  # 0.2 m/s towards the robot
+    still, moving, diffs = [], [], []
+    for _ in range(500):
+        noise = rng.normal(0.0, 0.005, (frames, 3))
+        still.append(np.linalg.norm(rest_velocity(noise, dt)))
+        moving.append(np.linalg.norm(rest_velocity(line + noise, dt)))
+        diffs.append(np.linalg.norm(noise[-1] - noise[-2]) / dt)  # a frame difference, for comparison
+    np.testing.assert_allclose(rest_velocity(line, dt), [0.2, 0.0, 0.0], atol=1e-12)  # exact on a line
+    assert np.mean(np.array(still) < rest_speed) > 0.99 and np.mean(np.array(moving) > rest_speed) > 0.99
+    assert np.mean(np.array(diffs) < rest_speed) < 0.1  # the frame difference would call the still object moving
+
+
+def _offered_percept(task):
+    """The first percept of the synthetic reach with the hand offered (the task stepped on in time only)."""
+    while True:
+        percept = task.perceive()
+        if task.offered(percept.now) and task.meeting_point(percept) is not None:
+            return percept
+        task.step_index += 1
+
+
+def _shifted(percept, offset):
+    return percept._replace(now=percept.now + offset, future=percept.future + offset)
+
+
+@pytest.mark.parametrize("rest_s", [0.0, 0.32])
+def test_the_gripper_closes_on_a_still_object_and_with_close_rest_s_not_on_a_moving_one(rest_s):
+    clip = reach_handover(seed=0)
+    task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle",
+                        HandoverConfig(close_rest_s=rest_s))
+    percept, policy = _offered_percept(task), task.policy
+    rng = np.random.default_rng(1)
+
+    def run(velocity, steps):
+        policy.reset()
+        policy.phase = "approach"
+        commands = []
+        for k in range(steps):
+            seen = _shifted(percept, np.asarray(velocity) * k * task.dt + rng.normal(0.0, 0.005, 3))
+            ee = task.grasp_point(task.object_point(seen.now, task.predicted_hand))  # on the grasp point
+            commands.append(policy(seen, ee)[2])
+        return commands
+
+    moving = run([-0.2, 0.0, 0.0], 15)  # the hand still moving towards the robot at 0.2 m/s
+    still = run([0.0, 0.0, 0.0], 15)
+    if rest_s == 0.0:  # without the rule the gripper closes at once, moving or not
+        assert moving[0] == "closed" and still[0] == "closed"
+    else:
+        assert "closed" not in moving
+        assert still.index("closed") == round(rest_s / task.dt)  # after the window's estimates, no sooner

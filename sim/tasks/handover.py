@@ -27,7 +27,8 @@ computes the same point from the predicted wrist and hand end.
 
 How the gripper comes: from the robot's side, horizontal or tilted down by ``approach_pitch_deg``, its fingers
 closing horizontally (:meth:`HandoverTask.approach_rotation`); it grasps at :meth:`HandoverTask.grasp_point`,
-the object's centre, raised on a tilted approach until the palm clears the object's top (:func:`grasp_raise_m`).
+the object's centre, raised on a tilted approach until the palm clears the object's top (:func:`grasp_raise_m`),
+the gripper stopping ``grasp_depth_m`` short of it (the object nearer the fingertips, so the raise is smaller).
 
 The built-in policy and the protocol of your own: :mod:`sim.tasks.handover_policy`.
 """
@@ -287,19 +288,25 @@ class HandoverTask:
 
     def _measure_grasp_raise(self) -> float:
         """The grasp point's height above the object's centre for this robot's palm and this object (see
-        :func:`grasp_raise_m`); 0 for a horizontal approach, whatever the palm."""
+        :func:`grasp_raise_m`; the palm ``grasp_depth_m`` further from the object's axis); 0 for a horizontal
+        approach, whatever the palm."""
         cfg = self.config
         if cfg.approach_pitch_deg == 0.0:
             return 0.0
         fingers = {self.model.geom(name).id for name in self.robot.finger_geoms}
         clearance = palm_clearance_m(self.model, self.data, self.robot.ee_site, self._robot_geom_set, fingers)
         return grasp_raise_m(np.radians(cfg.approach_pitch_deg), cfg.object_radius_m, cfg.object_height_m / 2.0,
-                             clearance)
+                             clearance + cfg.grasp_depth_m)
 
     def grasp_point(self, object_centre: np.ndarray) -> np.ndarray:
         """Where the gripper's grasp point goes on an object centred at ``object_centre`` [m]: the centre,
-        raised on a tilted approach so that the palm clears the object's top (:func:`grasp_raise_m`)."""
-        return object_centre + _UP * self._grasp_raise
+        raised on a tilted approach so that the palm clears the object's top (:func:`grasp_raise_m`), and
+        ``grasp_depth_m`` back along the approach (the object held nearer the fingertips, so the raise is
+        smaller)."""
+        point = object_centre + _UP * self._grasp_raise
+        if self.config.grasp_depth_m:
+            point = point + self.approach_rotation(object_centre)[0] * self.config.grasp_depth_m
+        return point
 
     @property
     def done(self) -> bool:

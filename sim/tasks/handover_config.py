@@ -47,6 +47,13 @@ class HandoverConfig:
             which the Panda's joint limits cannot hold at about its shoulder's height (0.25 ... 0.45 m above
             its mount, where the real givers hold the object out); the grasp point is then raised on the
             object so that the gripper's palm clears the object's top (:func:`sim.tasks.handover.grasp_raise_m`).
+        grasp_depth_m: how far the object's axis is held beyond the gripper's grasp site, towards its fingertips
+            [m]: the gripper stops this much short of the grasp point, so on a tilted approach its palm clears
+            the object's top with the grasp point lower on the object (2 m lower per metre at 30 deg). 0: the
+            object's axis at the grasp site.
+        close_rest_s: the built-in policy closes the gripper only once the perceived object has been at rest
+            (its least-squares velocity over the last ``close_rest_s`` below ``rest_speed_mps``) [s]; 0 closes
+            whenever the gripper is within ``grasp_distance_m``.
         object_offset_m: object centre beyond the hand's end joint, along the hand [m].
         object_shape: "cylinder", "box", "capsule" or "random" (drawn from the seed).
         object_radius_m: cylinder and capsule radius, half the box's width [m].

@@ -25,7 +25,7 @@ import numpy as np
 from sim.plugins import load_class
 from sim.tasks.perceiver import Percept
 
-__all__ = ["HandoverPolicy", "load_policy", "check_command"]
+__all__ = ["HandoverPolicy", "load_policy", "check_command", "rest_velocity"]
 
 GRIPPER_COMMANDS = ("open", "closed")
 
@@ -46,8 +46,9 @@ class HandoverPolicy:
       than ``rest_speed_mps`` (when none is, where the object is now: the forecast does not say where the
       hand will stop);
     - "approach": once at the pre-grasp point of the object's current estimate, move in onto it;
-    - "close": within ``grasp_distance_m``, close the gripper and hold still; a miss (fingers shut on nothing)
-      opens the gripper and goes back to "reach";
+    - "close": within ``grasp_distance_m`` (and, with ``close_rest_s``, once the perceived object has been at
+      rest that long: :func:`rest_velocity` below ``rest_speed_mps``), close the gripper and hold still; a miss
+      (fingers shut on nothing) opens the gripper and goes back to "reach";
     - "carry": once the human has let go, take the object to the goal and hold it there.
 
     The gripper's setpoint moves at most ``max_speed_mps`` (a collaborative robot's speed limit near people):
@@ -63,12 +64,19 @@ class HandoverPolicy:
     def reset(self) -> None:
         self.phase = "wait"
         self._grasp_target: np.ndarray | None = None
+        self._seen: list[np.ndarray] = []
 
     def __call__(self, percept: Percept, ee: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
         task, cfg = self.task, self.task.config
         object_now = task.object_point(percept.now, task.predicted_hand)
         away, quat = task.approach_rotation(object_now)
         grasp_now = task.grasp_point(object_now)
+        # The object's estimates over the last close_rest_s: the gripper closes only on an object at rest (closing
+        # on a moving hand, the fingers catch the object's edge and tilt it in the hand's grip).
+        window = max(1, round(cfg.close_rest_s * task.control_hz))
+        self._seen = (self._seen + [object_now])[-(window + 1):]
+        at_rest = cfg.close_rest_s == 0.0 or (len(self._seen) > window and np.linalg.norm(
+            rest_velocity(np.array(self._seen), task.dt)) < cfg.rest_speed_mps)
         if task.hold_pose is not None:  # the human let go: the robot has the object
             position, held_quat = task.hold_pose
             if not cfg.carry:
@@ -92,7 +100,7 @@ class HandoverPolicy:
         pregrasp_now = grasp_now + away * cfg.pregrasp_m
         if self.phase == "reach" and offered_now and np.linalg.norm(ee - pregrasp_now) < cfg.approach_tolerance_m:
             self.phase = "approach"
-        if self.phase == "approach" and distance < cfg.grasp_distance_m:
+        if self.phase == "approach" and distance < cfg.grasp_distance_m and at_rest:
             # Commit: close where the object is now and stay there, rather than chase a noisy estimate.
             self.phase, self._grasp_target = "close", grasp_now
             return grasp_now, quat, "closed"
@@ -101,6 +109,14 @@ class HandoverPolicy:
         if self.phase == "reach":
             return meeting + away * cfg.pregrasp_m, quat, "open"
         return task.ready_position, quat, "open"
+
+
+def rest_velocity(points: np.ndarray, dt: float) -> np.ndarray:
+    """The least-squares velocity [m/s] of evenly spaced points (K, 3), ``dt`` [s] apart: the slope of a line
+    fitted through them, which averages out per-frame noise that frame-to-frame differences amplify."""
+    k = np.arange(len(points)) * dt
+    k = k - k.mean()
+    return (k @ (points - points.mean(axis=0))) / max(float(k @ k), 1e-12)
 
 
 def load_policy(spec: str) -> type:
