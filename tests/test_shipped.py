@@ -38,7 +38,7 @@ def test_h36m_forecast_beats_zero_velocity_on_builtin_motion():
     assert ours[3] < 0.8 * zv[3]  # 400 ms
 
 
-@pytest.mark.parametrize("name", [n for n in ("h36m-world", "h36m-world-fast") if n in SHIPPED])
+@pytest.mark.parametrize("name", [n for n in ("h36m-world", "h36m-world-fast", "h36m-world-handover") if n in SHIPPED])
 def test_h36m_world_beats_zero_velocity_in_the_world_frame_and_keeps_idle_still(name):
     model = load_predictor(name, frame="world")
     spec = EvalSpec(dataset="synthetic", frame="world")
@@ -65,3 +65,12 @@ def test_shipped_checkpoint_names_a_repo_config_with_its_architecture(name):
 def _trained_parts(state: dict) -> list[dict]:
     """The trained runs a checkpoint holds: itself, or an ensemble's members."""
     return state.get("member_info", [state])
+
+
+@pytest.mark.skipif("h36m-world-handover" not in SHIPPED, reason="h36m-world-handover is not shipped")
+def test_the_handover_checkpoint_says_its_data_has_no_licence_and_carries_its_spread():
+    state = torch.load(SHIPPED_DIR / "h36m-world-handover.pt", weights_only=True)
+    assert "no licence" in state["data"]["handover_takes"] and "no licence" in state["spread"]["fitted_on"]
+    scale = state["spread"]["scale"]
+    assert len(scale) == state["window"] and all(s > 0 for s in scale)
+    assert state["spread"]["command"].startswith("unimask calibrate ")

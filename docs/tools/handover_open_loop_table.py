@@ -21,8 +21,8 @@ def rows(split: str) -> list[tuple[str, dict]]:
     for path in sorted(FOLDER.glob(f"{split}_*.json")):
         result = json.loads(path.read_text())
         index = {h: result["horizons_ms"].index(int(h)) for h in HORIZONS}
-        for name, row in result["rows"].items():
-            label = row.get("checkpoint", name) + (name[len("model"):] if name.startswith("model") else "")
+        for name, row in result["rows"].items():  # a checkpoint's rows are named by its file: SPLIT_NAME.json
+            label = path.stem[len(split) + 1:] + name[len("model"):] if name.startswith("model") else name
             if label in seen:
                 continue
             seen.add(label)
