@@ -74,6 +74,7 @@ class _TestbedEnv(gym.Env):
         self._renderer = None
 
     def _reset_history(self) -> None:
+        self._episode = "running"
         self._keypoints = np.zeros((self.history, self.skeleton.num_joints * 3), np.float32)
         self._mask = np.zeros((self.history, self.skeleton.num_joints), np.float32)
 
@@ -96,6 +97,20 @@ class _TestbedEnv(gym.Env):
 
     def _seed_int(self) -> int:
         return int(self.np_random.integers(2**31 - 1))
+
+    def _check_live(self) -> None:
+        """Gymnasium leaves a step after the episode's end undefined; here it is an error, so that an agent is
+        never paid twice for one outcome: step() before reset(), after termination or truncation (call
+        reset()), or after close()."""
+        episode = getattr(self, "_episode", "new")
+        if episode != "running":
+            raise RuntimeError({"new": "step() before reset(): call reset() first",
+                                "ended": "step() after the episode ended (terminated or truncated): call reset()",
+                                "closed": "step() after close(): make a new environment"}[episode])
+
+    def _end_if(self, over: bool) -> None:
+        if over:
+            self._episode = "ended"
 
     def step(self, action):
         self.act(action)
@@ -126,6 +141,7 @@ class _TestbedEnv(gym.Env):
 
     def close(self) -> None:
         self._drop_renderer()
+        self._episode = "closed"
 
     def _drop_renderer(self) -> None:
         """Close the renderer (it is bound to one scene; a reset builds a new one, rendered by a new renderer)."""
@@ -255,6 +271,7 @@ class HandoverEnv(_TestbedEnv):
 
     def act(self, action) -> None:
         """The action's half of a step: the joint targets and the gripper, then the physics."""
+        self._check_live()
         action = self._check_action(action)
         task = self.task
         lo, hi = self._arm_range.T
@@ -275,6 +292,7 @@ class HandoverEnv(_TestbedEnv):
         info = {"outcome": task.outcome, "distance_m": self._distance(), **terms}
         terminated = task.outcome in ("success", "contact", "drop")
         truncated = task.outcome == "timeout"
+        self._end_if(terminated or truncated)
         return self._get_obs(), float(sum(terms.values())), terminated, truncated, info
 
     def expert_action(self) -> np.ndarray:
@@ -353,6 +371,7 @@ class TeleopEnv(_TestbedEnv):
 
     def act(self, action) -> None:
         """The action's half of a step: the avatar's joint targets, then the physics."""
+        self._check_live()
         action = self._check_action(action)
         task = self.task
         command = task.avatar.retarget(task.drive_pose(self._percept))  # the pelvis pose comes from retargeting
@@ -367,6 +386,7 @@ class TeleopEnv(_TestbedEnv):
         if percept is not None:
             self._push(percept)
         info = {"tracking_error_m": self._error_m, "reward_tracking": -self._error_m}
+        self._end_if(self.task.done)
         return self._get_obs(), -self._error_m, False, self.task.done, info
 
 
