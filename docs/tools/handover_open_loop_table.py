@@ -30,6 +30,10 @@ def rows(split: str) -> list[tuple[str, dict]]:
     return out
 
 
+def _cells(values: list[float], index: dict[str, int]) -> str:
+    return " / ".join(f"{values[index[h]]:.0f}" for h in HORIZONS)
+
+
 def table(split: str) -> str:
     lines = ["| predictor | body 0.4 / 1.0 s | giver's hand 0.4 / 1.0 s | receiver's hand 0.4 / 1.0 s | "
              "hand 50 % / 90 % coverage, CRPS at 0.4 s |", "|---|---|---|---|---|"]
@@ -37,13 +41,11 @@ def table(split: str) -> str:
         row, index = entry["row"], entry["index"]
         hand = row["right_hand"]["per_action"]
 
-        def cells(values):
-            return " / ".join(f"{values[index[h]]:.0f}" for h in HORIZONS)
-
         spread = row.get("calibration", {}).get("right_hand", {}).get("400")
         calibration = (f"{spread['coverage50']:.2f} / {spread['coverage90']:.2f}, {spread['crps_mm']:.0f}"
                        if spread else "–")
-        lines.append(f"| {label} | {cells(row['average'])} | {cells(hand['giver'])} | {cells(hand['receiver'])} | "
+        lines.append(f"| {label} | {_cells(row['average'], index)} | {_cells(hand['giver'], index)} | "
+                     f"{_cells(hand['receiver'], index)} | "
                      f"{calibration} |")
     return "\n".join(lines)
 
