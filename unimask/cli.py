@@ -217,9 +217,9 @@ def _cmd_export(args) -> None:
 
 
 def _cmd_calibrate(args) -> None:
+    from unimask.calibrate import calibrate_checkpoint
     from unimask.checkpoints import resolve_checkpoint
     from unimask.data.dynamic_handover import split_files
-    from unimask.hypotheses import calibrate_checkpoint
 
     source = resolve_checkpoint(args.checkpoint)
     check_output_file(args.out, "--out", inputs=[source])

@@ -17,6 +17,7 @@ import torch
 from unimask.baselines import Predictor
 from unimask.checkpoints import SHIPPED_DIR, CheckpointError, load_checkpoint, resolve_checkpoint, shipped_checkpoints
 from unimask.export import OnnxPredictor, cached_onnx
+from unimask.hypotheses import HypothesesPredictor
 from unimask.model import UniMaskM
 from unimask.model_predictor import ModelPredictor
 from unimask.skeleton import Skeleton
@@ -56,8 +57,6 @@ class Prediction(NamedTuple):
 def _predictor_key(predictor) -> tuple:
     """What makes two predictors interchangeable in one batched call: the checkpoint, or the baseline and
     its parameters."""
-    from unimask.hypotheses import HypothesesPredictor
-
     if isinstance(predictor, ModelPredictor):
         return ("model", type(predictor).__name__, str(predictor.meta.get("path")))
     if isinstance(predictor, HypothesesPredictor):
