@@ -149,9 +149,8 @@ class HandoverToHumanTask(HandoverTask):
         the hand is going). Without anticipation: the hand's point now, when in reach."""
         cfg = self.config
         frames = [percept.now] + (list(percept.future[: self.lookahead_frames]) if cfg.anticipation else [])
-        base = self.data.body(self.robot.base_body).xpos
         in_reach = [(k, p) for k, p in enumerate(self.object_point(f, self._predicted_joints) for f in frames)
-                    if np.linalg.norm(p - base) <= cfg.reach_m]
+                    if self._in_reach(p)]
         for k, point in in_reach:
             if np.linalg.norm(point - self._setpoint) <= cfg.max_speed_mps * k / self.perceiver.fps + cfg.take_distance_m:
                 return k, point
@@ -166,8 +165,11 @@ class HandoverToHumanTask(HandoverTask):
         """Where reacting brings the object: the receiving hand's holding point now when within ``reach_m``
         of the base, else the ready pose."""
         point = self.object_point(percept.now, self._predicted_joints)
-        base = self.data.body(self.robot.base_body).xpos
-        return point if np.linalg.norm(point - base) <= self.config.reach_m else self.ready_position
+        return point if self._in_reach(point) else self.ready_position
+
+    def _in_reach(self, point: np.ndarray) -> bool:
+        """Within ``reach_m`` of the robot's base: where the built-in policy brings the object."""
+        return bool(np.linalg.norm(point - self.data.body(self.robot.base_body).xpos) <= self.config.reach_m)
 
     def hand_spread(self, percept: Percept, frame: int) -> float | None:
         """The forecast's spread of the receiving hand's end at forecast ``frame`` (the root of the summed
@@ -200,8 +202,7 @@ class HandoverToHumanTask(HandoverTask):
         """What the policy decided and when, for the metrics of what the task uses: when the true hand came in
         reach, when the robot set off ("bring"), starts abandoned (back to "wait" before the transfer), and
         each new target's forecast meeting point (a policy that exposes ``decision``, as the built-in)."""
-        base = self.data.body(self.robot.base_body).xpos
-        if self._hand_in_reach_s is None and np.linalg.norm(self._hand_point - base) <= self.config.reach_m:
+        if self._hand_in_reach_s is None and self._in_reach(self._hand_point):
             self._hand_in_reach_s = t
         phase = self.phase
         if phase == "bring" and self._setoff_s is None:
