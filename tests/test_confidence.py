@@ -169,10 +169,11 @@ class _FakeReceiverTask:
     ready_position = np.array([0.3, 0.0, 1.0])
     taken = False
 
-    def __init__(self, commit_sigma_m: float, replan_m: float = 0.0, sigma: float | None = 0.05) -> None:
+    def __init__(self, commit_sigma_m: float = 0.0, replan_m: float = 0.0, sigma: float | None = 0.05,
+                 hedge_sigmas: float = 0.0) -> None:
         from sim.tasks.handover_config import HandoverConfig
 
-        self.config = HandoverConfig(commit_sigma_m=commit_sigma_m, replan_m=replan_m)
+        self.config = HandoverConfig(commit_sigma_m=commit_sigma_m, replan_m=replan_m, hedge_sigmas=hedge_sigmas)
         self.sigma, self.point = sigma, np.array([1.0, 0.0, 1.0])
 
     def approach_rotation(self, _point):
@@ -206,6 +207,24 @@ def test_an_uninformative_forecast_leaves_the_giving_policy_reacting():
     policy = GivingPolicy(_FakeReceiverTask(commit_sigma_m=0.05, sigma=10.0))  # a spread of 10 m: no information
     target, _, _ = policy(None, np.zeros(3))
     np.testing.assert_allclose(target, [0.5, 0.0, 1.0], atol=1e-4)  # where reacting goes
+
+
+@pytest.mark.parametrize("sigma, x", [(0.0, 1.0), (0.1, 0.8), (0.2, 0.6), (0.3, 0.5), (10.0, 0.5), (None, 1.0)])
+def test_the_giving_policy_hedges_within_the_forecast_likely_region(sigma, x):
+    from sim.tasks.handover_to_human import GivingPolicy
+
+    policy = GivingPolicy(_FakeReceiverTask(hedge_sigmas=2.0, sigma=sigma))
+    target, _, _ = policy(None, np.zeros(3))
+    # The point of the 2-sigma ball about the forecast (1, 0, 1) nearest reacting's (0.5, 0, 1), and reacting's
+    # own point once the ball holds it (2 sigma >= 0.5 m).
+    np.testing.assert_allclose(target, [x, 0.0, 1.0], atol=1e-12)
+
+
+def test_the_two_hedging_rules_are_refused_together():
+    from sim.tasks.handover_config import HandoverConfig
+
+    with pytest.raises(ValueError, match="commit_sigma_m and hedge_sigmas"):
+        HandoverConfig(commit_sigma_m=0.1, hedge_sigmas=1.0)
 
 
 def test_the_giving_policy_keeps_its_target_within_the_replanning_distance():

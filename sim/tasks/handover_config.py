@@ -79,6 +79,11 @@ class HandoverConfig:
             from where reacting would go to the forecast point (sigma: the receiving hand's forecast spread
             there, c this key), so a sure forecast is followed and an unsure one falls back to reacting; 0
             ignores the spread (every forecast followed as sure) [m].
+        hedge_sigmas: robot-to-human, a predictor with a spread: the built-in policy hedges within the
+            forecast's likely region instead: its target is the point nearest reacting's target in the ball of
+            this many spreads (k sigma) about the forecast meeting point. A sure forecast (k sigma below the
+            distance to reacting's target) is followed to within k sigma; a forecast so unsure that the ball
+            holds reacting's target acts as reacting does. 0 switches it off; not with ``commit_sigma_m``.
         replan_m: robot-to-human: the built-in policy keeps its target until the new one is this far from it
             (hysteresis against replanning on every step's jitter); 0 replans every step [m].
     """
@@ -119,6 +124,7 @@ class HandoverConfig:
     after_take_s: float = 1.0
     reach_m: float = 0.80
     commit_sigma_m: float = 0.0
+    hedge_sigmas: float = 0.0
     replan_m: float = 0.0
 
     def draw_object(self, seed: int) -> tuple[str, float]:
@@ -152,4 +158,8 @@ class HandoverConfig:
                             "ik_human_clearance_m": (0.0, 0.5, "[m]"), "ik_table_clearance_m": (0.0, 0.5, "[m]"),
                             "take_distance_m": (0.01, 0.5, "[m]"), "take_s": (0.0, 2.0, "[s]"),
                             "after_take_s": (0.0, 5.0, "[s]"), "reach_m": (0.2, 1.5, "[m]"),
-                            "commit_sigma_m": (0.0, 1.0, "[m]"), "replan_m": (0.0, 0.5, "[m]")})
+                            "commit_sigma_m": (0.0, 1.0, "[m]"), "hedge_sigmas": (0.0, 10.0, ""),
+                            "replan_m": (0.0, 0.5, "[m]")})
+        if self.commit_sigma_m and self.hedge_sigmas:
+            raise ValueError("commit_sigma_m and hedge_sigmas are two hedging rules: set one of them to 0, "
+                             f"got {self.commit_sigma_m} and {self.hedge_sigmas}")

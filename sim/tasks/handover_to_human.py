@@ -49,7 +49,10 @@ class GivingPolicy:
     share w = c^2 / (c^2 + sigma^2) of the way from where reacting would go (the hand's point now when in
     reach, else the ready pose) to the forecast meeting point, sigma being the hand's forecast spread at that
     frame. A sure forecast is followed; an unsure one falls back to reacting, so an uninformative predictor
-    (a wide spread) acts as reacting does. ``replan_m`` keeps the target until the new one moves that far."""
+    (a wide spread) acts as reacting does. With ``hedge_sigmas`` = k > 0 instead, the target stays within the
+    forecast's likely region: the point of the ball of radius k sigma about the forecast point nearest
+    reacting's target (reacting's target itself when the ball holds it). ``replan_m`` keeps the target until
+    the new one moves that far."""
 
     PHASES = ("wait", "bring", "retreat")
 
@@ -80,12 +83,16 @@ class GivingPolicy:
         return kept, quat, "open"
 
     def _hedged(self, percept: Percept, frame: int, point: np.ndarray) -> np.ndarray:
-        c = self.task.config.commit_sigma_m
+        cfg = self.task.config
         sigma = self.task.hand_spread(percept, frame)
-        if not c or sigma is None:
+        if not (cfg.commit_sigma_m or cfg.hedge_sigmas) or sigma is None:
             return point
-        self.commitment = c**2 / (c**2 + sigma**2)
         reacting = self.task.reacting_point(percept)
+        if cfg.commit_sigma_m:
+            self.commitment = cfg.commit_sigma_m**2 / (cfg.commit_sigma_m**2 + sigma**2)
+        else:  # the likely region's point nearest reacting's target: at most k sigma from the forecast
+            gap = float(np.linalg.norm(reacting - point))
+            self.commitment = 1.0 - min(1.0, cfg.hedge_sigmas * sigma / gap) if gap > 1e-9 else 1.0
         return reacting + self.commitment * (point - reacting)
 
     def _kept(self, target: np.ndarray) -> np.ndarray:
