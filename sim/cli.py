@@ -5,8 +5,10 @@ Bad arguments and bad input exit with status 2 and one line on stderr (as ``unim
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -16,6 +18,7 @@ from unimask.cliutil import (
     UsageError,
     check_output_dir,
     check_output_file,
+    float_option,
     int_option,
     run_cli,
     write_json_atomic,
@@ -79,8 +82,8 @@ def build_parser() -> CliParser:
     be.add_argument("--json", type=Path, help="write the results here")
     vi = sub.add_parser("view", help="watch a scenario live, or replay a run folder, in MuJoCo's interactive viewer")
     vi.add_argument("target", type=Path, help="a scenario TOML file, or a run folder (it has scenario.toml)")
-    vi.add_argument("--seed", type=int, help="seed (default: the scenario's, or the run's)")
-    vi.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
+    vi.add_argument("--seed", type=int_option(0), help="seed (default: the scenario's, or the run's)")
+    vi.add_argument("--speed", type=float_option(0.01, 100.0), default=1.0, help="playback speed (1 = real time)")
     vi.add_argument("--data-root", type=Path)
     vi.add_argument("--rerun", type=Path, metavar="OUT.rrd",
                     help="write the episode as a Rerun recording instead (needs rerun-sdk; no display needed)")
@@ -125,11 +128,41 @@ def _cmd_run(args) -> None:
     # A run with overrides gets its own default folder (named after them), never a default run's.
     out = args.out or Path("runs") / scenario.name / (cell_name(sets, seed) if sets else f"seed_{seed}")
     check_output_dir(out, "--out")
-    write_text(out / "command.txt", args.command_line + "\n")
-    metrics = run_scenario(scenario, seed, out, video=args.video, data_root=args.data_root)
+    with staged_output(out) as staging:
+        write_text(staging / "command.txt", args.command_line + "\n")
+        metrics = run_scenario(scenario, seed, staging, video=args.video, data_root=args.data_root,
+                               progress=sys.stderr.isatty())  # no progress bar in a log, before an error line
     print(summary_table(metrics))
     print(f"wrote {out}/metrics.json, steps.csv, timing.json, scenario.toml, command.txt, plots"
           + (", video.mp4" if args.video else ""))
+
+
+@contextlib.contextmanager
+def staged_output(out: Path):
+    """A fresh folder beside ``out`` for a run to write into. When the run finishes, its files replace those
+    of the same names in ``out``, ``metrics.json`` (the mark of a finished run) last; when it fails (a bad
+    input found as the episode is built, a plug-in failing mid-episode, Ctrl-C), the folder is removed and
+    ``out`` is as it was: a finished run there keeps its files, and no half-written folder is left."""
+    out = Path(out).expanduser()
+    staging = out.parent / f".{out.name}.partial{os.getpid()}"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    try:
+        yield staging
+        _move_into(staging, out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _move_into(staging: Path, out: Path) -> None:
+    """Every file under ``staging`` renamed into ``out`` at the same relative path, ``metrics.json`` last (and
+    an old one removed first, so that it never vouches for the new files while they move)."""
+    (out / "metrics.json").unlink(missing_ok=True)
+    files = sorted((p for p in staging.rglob("*") if p.is_file()), key=lambda p: p.name == "metrics.json")
+    for path in files:
+        target = out / path.relative_to(staging)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(path, target)
 
 
 def _cmd_sweep(args) -> None:
@@ -248,8 +281,6 @@ def _cmd_human(args) -> None:
 def _cmd_view(args) -> None:
     from sim.viewer import view
 
-    if not 0.01 <= args.speed <= 100:
-        raise ValueError(f"--speed must be in 0.01 .. 100, got {args.speed}")
     if args.rerun is not None:
         from sim.rerun_log import record_rerun
 
@@ -264,8 +295,26 @@ COMMANDS = {"run": _cmd_run, "view": _cmd_view, "sweep": _cmd_sweep, "compare": 
             "human": _cmd_human}
 
 
+def blaming_plugins(command):
+    """``command``, with an exception raised inside a user's plug-in (a policy's ``__call__``, a predictor's
+    constructor) reported as the plug-in's, in one line naming it ("module:Class"), not as a traceback."""
+    def run(args) -> None:
+        from sim.plugins import plugin_blame
+
+        try:
+            command(args)
+        except Exception as exc:
+            blame = plugin_blame(exc)
+            if blame is None:
+                raise
+            raise UsageError(blame) from exc
+
+    return run
+
+
 def main(argv: list[str] | None = None) -> int:
-    return run_cli("unimask-sim", COMMANDS, build_parser(), argv)
+    return run_cli("unimask-sim", {name: blaming_plugins(command) for name, command in COMMANDS.items()},
+                   build_parser(), argv)
 
 
 if __name__ == "__main__":

@@ -36,7 +36,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from sim.plugins import CLASS_PATH, load_class
+from sim.plugins import CLASS_PATH, call_plugin, load_class
 from unimask.skeleton import Skeleton
 
 __all__ = ["ENTRY_POINT_GROUP", "OnlinePredictor", "PredictorError", "CheckedPredictor", "installed_predictors",
@@ -95,43 +95,62 @@ def make_plugin(name: str, params: dict[str, Any] | None = None, fps: float = 25
 
 
 class CheckedPredictor:
-    """A plug-in predictor whose every output is checked for shape and finiteness, so that a wrong return
-    value is an error naming the predictor and not a crash somewhere downstream."""
+    """A plug-in predictor whose every output is checked for shape and finiteness, and whose exceptions are
+    caught, so that a wrong return value or a failure is an error naming the predictor and the step, where
+    it leaves the plug-in, and not a crash somewhere downstream."""
 
     def __init__(self, predictor: OnlinePredictor, name: str, fps: float = 25.0, t_pred: int = 25) -> None:
         self.predictor, self.name, self.fps, self.t_pred = predictor, name, fps, t_pred
-        self._joints, self._t = 0, float("nan")
+        self._joints, self._steps, self._t = 0, 0, float("nan")
 
     def reset(self, skeleton: Skeleton, fps: float, t_pred: int) -> None:
-        self._joints = skeleton.num_predicted
-        self.predictor.reset(skeleton, fps, t_pred)
+        self._joints, self._steps = skeleton.num_predicted, 0
+        call_plugin(self._label, "reset()", lambda: self.predictor.reset(skeleton, fps, t_pred),
+                    "before the episode's first step", PredictorError)
 
     def step(self, positions: np.ndarray, visible: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
-        result = self.predictor.step(positions, visible, t)
+        self._steps, self._t = self._steps + 1, t
+        result = call_plugin(self._label, "step()", lambda: self.predictor.step(positions, visible, t), self._when,
+                             PredictorError)
         if not (isinstance(result, tuple) and len(result) == 2):
-            raise PredictorError(f"predictor {self.name!r}: step() returned {type(result).__name__}, expected a "
-                                 "tuple (now, future)")
+            raise PredictorError(f"{self._label}: step() returned {type(result).__name__} {self._when}, expected "
+                                 "a tuple (now, future)")
         joints, t_pred = self._joints, self.t_pred
-        now, future = (np.asarray(a, dtype=np.float64) for a in result)
+        try:
+            now, future = (np.asarray(a, dtype=np.float64) for a in result)
+        except (TypeError, ValueError) as exc:
+            raise PredictorError(f"{self._label}: step() returned values that are not arrays of numbers "
+                                 f"{self._when} ({exc})") from None
         for label, array, shape in (("now", now, (joints, 3)), ("future", future, (t_pred, joints, 3))):
             if array.shape != shape:
-                raise PredictorError(f"predictor {self.name!r}: step() returned {label} of shape {array.shape}, "
+                raise PredictorError(f"{self._label}: step() returned {label} of shape {array.shape} {self._when}, "
                                      f"expected {shape}")
             if not np.isfinite(array).all():
-                raise PredictorError(f"predictor {self.name!r}: step() returned non-finite values in {label} at "
-                                     f"t = {t:.3f} s")
-        self._t = t
+                kind = "NaN" if np.isnan(array).any() else "inf"
+                what = "its forecast (future)" if label == "future" else "its present pose (now)"
+                raise PredictorError(f"{self._label} returned {kind} in {what} {self._when}")
         return now, future
+
+    @property
+    def _label(self) -> str:
+        return f"predictor {self.name!r}"
+
+    @property
+    def _when(self) -> str:
+        return f"at step {self._steps} (t = {self._t:.3f} s)"
 
     def spread(self) -> np.ndarray | None:
         """The plug-in's optional ``spread()`` after a step: (t_pred, P, 3) standard deviations [m], finite and
         >= 0, or None."""
         method = getattr(self.predictor, "spread", None)
-        if not callable(method) or (spread := method()) is None:
+        if not callable(method):
+            return None
+        spread = call_plugin(self._label, "spread()", method, self._when, PredictorError)
+        if spread is None:
             return None
         spread = np.asarray(spread, dtype=np.float64)
         if spread.shape != (self.t_pred, self._joints, 3) or not np.isfinite(spread).all() or (spread < 0).any():
-            raise PredictorError(f"predictor {self.name!r}: spread() at t = {self._t:.3f} s returned "
+            raise PredictorError(f"{self._label}: spread() at t = {self._t:.3f} s (step {self._steps}) returned "
                                  f"{spread.shape}; expected ({self.t_pred}, {self._joints}, 3) finite standard "
                                  "deviations >= 0 [m], or None")
         return spread

@@ -10,11 +10,13 @@ aggregates ``DIR/episodes.csv``, ``DIR/summary.csv`` and ``DIR/sweep.png`` (:mod
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
+from sim.plugins import plugin_blame
 from sim.runner import run_scenario, run_scenarios
 from sim.scenario import parse_scenario, scenario_toml, sweep_cells
 from sim.sweep_report import aggregate_sweep, cell_name, read_cell
@@ -29,9 +31,15 @@ def _run_cells(data: dict, source: str, overrides: dict, seeds: list[int], out_d
 
     torch.set_num_threads(1)  # one process per core
     scenario, _ = parse_scenario(data, source, overrides)
-    if len(seeds) == 1:
-        return [run_scenario(scenario, seeds[0], out_dirs[0], data_root=data_root, progress=False)]
-    return run_scenarios(scenario, seeds, out_dirs, data_root=data_root)
+    try:
+        if len(seeds) == 1:
+            return [run_scenario(scenario, seeds[0], out_dirs[0], data_root=data_root, progress=False)]
+        return run_scenarios(scenario, seeds, out_dirs, data_root=data_root)
+    except Exception as exc:  # in a worker process: its traceback does not reach the command line
+        blame = plugin_blame(exc)
+        if blame is None:
+            raise
+        raise ValueError(f"{', '.join(out_dirs)}: {blame}") from None
 
 
 def _jobs(data: dict, source: str, todo: list[tuple[dict, int]], out_dir: Path, batch: int,
@@ -67,7 +75,8 @@ def run_sweep(data: dict, source: str, out_dir: str | Path, *, workers: int = 1,
     todo = check_resumable(data, source, out_dir)
     root = None if data_root is None else str(data_root)
     jobs = _jobs(data, source, todo, out_dir, batch, root)
-    bar = tqdm(total=len(cells), initial=len(cells) - len(todo), desc=f"sweep {scenario.name}", unit="cell")
+    bar = tqdm(total=len(cells), initial=len(cells) - len(todo), desc=f"sweep {scenario.name}", unit="cell",
+               disable=not sys.stderr.isatty())  # in a log, carriage returns would run into an error's line
     if backend == "ray":
         _run_ray(jobs, workers, bar, on_cell)
     elif workers <= 1:
