@@ -79,13 +79,7 @@ def read_checkpoint(path_or_name: str | Path, *, require: Iterable[str] = (), de
         CheckpointError: truncated, garbage or foreign, or a required key missing.
     """
     path = resolve_checkpoint(path_or_name)
-    if path.is_file() and path.stat().st_size == 0:
-        raise CheckpointError(f"{path}: the file is empty; expected a checkpoint written by unimask train")
-    try:
-        state = torch.load(path, map_location=device, weights_only=True)
-    except Exception as err:  # a truncated or foreign file: say which file, not the unpickler's internals
-        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise CheckpointError(f"{path}: not a loadable checkpoint ({type(err).__name__}: {reason[:200]})") from None
+    state = _load(path, device)
     if not isinstance(state, dict):
         raise CheckpointError(f"{path}: holds a {type(state).__name__}; expected a checkpoint dict")
     if unimask_format and state.get("format") != CHECKPOINT_FORMAT:
@@ -94,7 +88,46 @@ def read_checkpoint(path_or_name: str | Path, *, require: Iterable[str] = (), de
     if missing:
         raise CheckpointError(f"{path}: checkpoint lacks {', '.join(map(repr, missing))}; expected a file written "
                               "by `unimask train` or `unimask ensemble`")
+    _check_finite_weights(path, state)
     return path, state
+
+
+def _load(path: Path, device: str) -> object:
+    """``torch.load`` of a file, every way it can fail said in words: unreadable, empty, truncated, foreign."""
+    try:
+        with path.open("rb") as file:
+            head = file.read(4)
+    except OSError as err:
+        raise CheckpointError(f"{path}: cannot read ({err.strerror or err}); expected a readable checkpoint "
+                              "file") from None
+    if not head:
+        raise CheckpointError(f"{path}: the file is empty; expected a checkpoint written by unimask train")
+    try:
+        return torch.load(path, map_location=device, weights_only=True)
+    except Exception as err:  # a truncated or foreign file: say which file, not the unpickler's internals
+        reason = str(err).strip().splitlines()[0].split(". ")[0] if str(err).strip() else type(err).__name__
+        # torch.save writes a zip archive: one that starts as a zip but does not load was cut short or damaged
+        kind = "truncated or damaged" if head == b"PK\x03\x04" else "not a checkpoint file"
+        raise CheckpointError(f"{path}: not a loadable checkpoint: {kind} ({type(err).__name__}: "
+                              f"{reason[:200]})") from None
+
+
+def _check_finite_weights(path: Path, state: dict) -> None:
+    """Every weight of the model (or of each ensemble member) and its calibrated spread finite: a NaN there
+    would come out of every forecast, so it is stopped here, named by the file and the tensor."""
+    groups = [("", state.get("model"))] + [(f"members[{k}].", m) for k, m in enumerate(state.get("members") or [])]
+    groups.append(("spread.", state.get("spread")))
+    for prefix, tensors in groups:
+        if not isinstance(tensors, dict):
+            continue
+        for name, value in tensors.items():
+            if isinstance(value, torch.Tensor) and value.is_floating_point() and not torch.isfinite(value).all():
+                kind = "NaN" if torch.isnan(value).any() else "inf"
+                raise CheckpointError(f"{path}: weight '{prefix}{name}' holds {kind}; every forecast of this model "
+                                      "would be non-finite (a diverged training?); expected finite weights")
+            if name == "data_std" and isinstance(value, torch.Tensor) and (value <= 0).any():
+                raise CheckpointError(f"{path}: weight '{prefix}{name}' (the input's standard deviation) has values "
+                                      "<= 0; the model divides by it; expected positive values")
 
 
 def skeleton_label(skeleton: Skeleton) -> str:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from unimask.checkpoints import CHECKPOINT_FORMAT, CheckpointError, model_config_of, resolve_checkpoint
+from unimask.checkpoints import CHECKPOINT_FORMAT, CheckpointError, model_config_of, read_checkpoint
 from unimask.data.lafan1 import N_PAST, Windows, remove_quat_discontinuities
 from unimask.lafan1_metrics import Transition
 from unimask.masks import inbetween_mask
@@ -96,8 +96,7 @@ def load_inbetween(path_or_name: str | Path) -> InbetweenPredictor:
     Raises:
         CheckpointError: the file is not a UNIMASK-M checkpoint for this task.
     """
-    path = resolve_checkpoint(path_or_name)
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    path, state = read_checkpoint(path_or_name, unimask_format=False)  # the guarded read: empty, truncated, NaN
     if state.get("format") != CHECKPOINT_FORMAT or state.get("task") != TASK:
         raise CheckpointError(f"{path}: not a {TASK} checkpoint (task {state.get('task')!r}); train one with "
                               "unimask train configs/lafan1-inbetween.toml")
