@@ -72,7 +72,15 @@ def mjcf_robot(path: str | Path, *, gripper_actuator: str, gripper_open: float, 
     Raises:
         ValueError: a missing file, a name the file lacks (the message lists what it has), a bad setting.
     """
+    if mount_pos is None and mount_yaw_deg:
+        raise ValueError(f"mount_yaw_deg = {mount_yaw_deg} turns the base given by mount_pos; give mount_pos too (without "
+                         "it the table's robot_mount frame places the robot, turned as it is)")
+    if ee_site and any(ee_offset_m):
+        raise ValueError("ee_offset_m places the grasp site put on ee_body; with ee_site (the file's own site) leave "
+                         "it out")
     file = Path(os.path.expandvars(str(path))).expanduser().resolve()
+    if file.is_dir():
+        raise ValueError(f"mjcf {str(path)!r}: is a folder; expected the robot's MJCF (XML) file")
     if not file.is_file():
         raise ValueError(f"mjcf {str(path)!r}: no such file")
     try:
@@ -80,7 +88,8 @@ def mjcf_robot(path: str | Path, *, gripper_actuator: str, gripper_open: float, 
         normalise_robot_spec(spec)
         model = spec.compile()
     except ValueError as err:
-        raise ValueError(f"mjcf {str(file)!r} does not load: {str(err).splitlines()[0]}") from err
+        reason = " ".join(str(err).split())[:300]  # MuJoCo's parser puts the line number on a line of its own
+        raise ValueError(f"mjcf {str(file)!r} does not load: {reason}") from err
     top = [b for b in range(1, model.nbody) if model.body_parentid[b] == 0]
     if len(top) != 1:
         raise ValueError(f"mjcf {str(file)!r} must hold one robot under one top-level body; it has {len(top)} "

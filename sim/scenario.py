@@ -96,6 +96,15 @@ class MotionConfig:
     def __post_init__(self) -> None:
         if self.source == "builtin" and self.name not in BUILTIN_MOTIONS:
             raise ValueError(f"name {self.name!r} is not a built-in motion; expected one of {', '.join(BUILTIN_MOTIONS)}")
+        if self.source == "builtin" and self.file:  # a forgotten source would play the built-in motion instead
+            raise ValueError(f"file = {self.file!r} is for a recorded source (source = "
+                             f"{' | '.join(map(repr, RECORDED_FILES))}); source 'builtin' plays name = {self.name!r}")
+        if self.source != "builtin" and self.params:
+            raise ValueError(f"params are a built-in motion's arguments; source {self.source!r} takes none")
+        if self.distribution != "train" and not (self.source == "builtin" and self.name == "reach_handover"
+                                                 and self.randomize):
+            raise ValueError(f"distribution = {self.distribution!r} draws reach_handover's randomised reaches; it needs "
+                             f"source 'builtin', name 'reach_handover' and randomize = true")
         if self.source == "dynamic_handover":
             return self._check_dynamic_handover()
         if self.split:
@@ -214,6 +223,10 @@ class RobotConfig:
             self.adapter  # load and check the file now, before any work  # noqa: B018
         elif self.name not in ("", *ROBOT_ADAPTERS):
             raise ValueError(f"name must be one of {', '.join(ROBOT_ADAPTERS)}, got {self.name!r}")
+        elif set_keys := [f.name for f in dataclasses.fields(self) if f.name not in ("name", "mjcf")
+                          and getattr(self, f.name) != f.default]:  # a built-in has its own: they would be ignored
+            raise ValueError(f"{', '.join(set_keys)}: adapter keys of a robot given by mjcf (a file); the built-in "
+                             f"{self.name or DEFAULT_ROBOT!r} has its own; give mjcf = FILE or leave them out")
 
     @functools.cached_property
     def adapter(self) -> RobotAdapter:

@@ -61,6 +61,10 @@ class CameraConfig:
     def __post_init__(self) -> None:
         if self.target is None and not self.attach:
             raise ValueError("a fixed camera needs target = [x, y, z] (the point it looks at) [m]")
+        if self.target is not None and tuple(self.target) == tuple(self.pos):
+            raise ValueError(f"target must differ from pos (the camera looks from pos towards target), both {self.pos}")
+        if "+" in self.name:
+            raise ValueError(f"name {self.name!r} must not contain '+' (use_cameras joins names with it)")
         limited = self.fov_deg != (0.0, 0.0)
         if limited and not all(0.0 < f < 180.0 for f in self.fov_deg):
             raise ValueError(f"fov_deg must be (horizontal, vertical) in (0, 180) deg, or (0, 0), got {self.fov_deg}")
@@ -146,8 +150,9 @@ class PerceptionConfig:
                             "frame_drop_p": (0.0, 1.0, "[-]"), "jitter_s": (0.0, 1.0, "[s]"),
                             "jitter_buffer_s": (0.0, 1.0, "[s]")})
         names = [c.name for c in self.camera if c.name]
-        if len(set(names)) != len(names):
-            raise ValueError(f"camera names must be unique, got {names}")
+        effective = [c.name or f"camera{k}" for k, c in enumerate(self.camera)]  # as build() names them
+        if len(set(effective)) != len(effective):  # one name, one steps.csv column: a camera's record would be lost
+            raise ValueError(f"camera names must be unique, got {effective} (an unnamed camera k is named camera<k>)")
         unknown = [n for n in self.use_cameras.split("+") if n and n not in names]
         if unknown:
             raise ValueError(f"use_cameras names {', '.join(map(repr, unknown))}, not among the [[perception.camera]] "

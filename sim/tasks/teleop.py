@@ -101,6 +101,9 @@ class TeleopConfig:
     def __post_init__(self) -> None:
         if self.avatar_mjcf:
             humanoid_file(self.avatar_mjcf, self.avatar_keypoints)
+        elif self.avatar_keypoints != type(self).avatar_keypoints:  # the built-in avatar has its own sites
+            raise ValueError(f"avatar_keypoints = {self.avatar_keypoints!r} is the keypoint table of a humanoid given by "
+                             "avatar_mjcf; the built-in avatar has its own: give avatar_mjcf = FILE or leave it out")
         check_ranges(self, {"latency_s": (0.0, 1.0, "[s]"), "avatar_offset_m": (-10.0, 10.0, "[m]"),
                             "duration_s": (0.1, 600.0, "[s]"), "max_lag_s": (0.0, 2.0, "[s]"),
                             "warmup_s": (0.0, 60.0, "[s]"), "jitter_s": (0.0, 1.0, "[s]"),
