@@ -5,6 +5,7 @@ Bad arguments and bad input exit with status 2 and one line on stderr (as ``unim
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import os
@@ -35,7 +36,7 @@ def build_parser() -> CliParser:
     ru.add_argument("--out", type=Path, help="output folder (default: runs/<scenario name>/seed_<N>)")
     ru.add_argument("--seed", type=int_option(0), help="seed (default: the scenario's)")
     ru.add_argument("--video", action="store_true", help="also write video.mp4 (MuJoCo offscreen, EGL or OSMesa)")
-    ru.add_argument("--data-root", type=Path, help="dataset folder for scenarios that replay recorded motion")
+    ru.add_argument("--data-root", type=existing_folder, help="dataset folder for scenarios that replay recorded motion")
     ru.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="override a scenario key (TOML value syntax), e.g. --set perception.burst_p=0.3")
     sw = sub.add_parser("sweep", help="run a scenario's [sweep] grid × seeds in parallel, resumable, aggregated")
@@ -44,7 +45,7 @@ def build_parser() -> CliParser:
     sw.add_argument("--workers", type=int_option(1, 1024), default=1, help="parallel processes (or Ray workers)")
     sw.add_argument("--backend", choices=("process", "ray"), default="process",
                     help="run cells in local processes or as Ray tasks (pip install 'unimask-sim[ray]')")
-    sw.add_argument("--data-root", type=Path)
+    sw.add_argument("--data-root", type=existing_folder)
     sw.add_argument("--batch", type=int_option(1, 256), default=1,
                     help="seeds of a grid point stepped together in one process, with one batched predictor call "
                          "per control step (default 1: each episode exactly as `unimask-sim run` runs it)")
@@ -74,17 +75,17 @@ def build_parser() -> CliParser:
                     help="torch intra-op threads of the control loop (default 1, or $UNIMASK_SIM_TORCH_THREADS)")
     be.add_argument("--envs", type=int_option(1, 256),
                     help="also time N Gymnasium environments batched together against one alone ('vector' in the JSON)")
-    be.add_argument("--workers", type=int_option(1, 256), default=1,
+    be.add_argument("--workers", type=int_option(1, 256),
                     help="with --envs: processes the N environments are split over (each batches its share)")
     be.add_argument("--ik", action="store_true", help="time the handover's arm IK instead (default scenario)")
-    be.add_argument("--robot", default="panda", choices=("panda", "arm7"), help="with --ik: the robot")
-    be.add_argument("--episodes", type=int_option(1), default=5, help="with --ik: episodes timed")
+    be.add_argument("--robot", choices=("panda", "arm7"), help="with --ik: the robot (default panda)")
+    be.add_argument("--episodes", type=int_option(1), help="with --ik: episodes timed (default 5)")
     be.add_argument("--json", type=Path, help="write the results here")
     vi = sub.add_parser("view", help="watch a scenario live, or replay a run folder, in MuJoCo's interactive viewer")
     vi.add_argument("target", type=Path, help="a scenario TOML file, or a run folder (it has scenario.toml)")
     vi.add_argument("--seed", type=int_option(0), help="seed (default: the scenario's, or the run's)")
     vi.add_argument("--speed", type=float_option(0.01, 100.0), default=1.0, help="playback speed (1 = real time)")
-    vi.add_argument("--data-root", type=Path)
+    vi.add_argument("--data-root", type=existing_folder)
     vi.add_argument("--rerun", type=Path, metavar="OUT.rrd",
                     help="write the episode as a Rerun recording instead (needs rerun-sdk; no display needed)")
     ro = sub.add_parser("robot", help="built-in robot models")
@@ -99,6 +100,15 @@ def build_parser() -> CliParser:
     hu.add_argument("--jointed", action="store_true",
                     help="the jointed tree (free root, ball joints) instead of the testbed's mocap bodies")
     return parser
+
+
+def existing_folder(text: str) -> Path:
+    """An argparse ``type`` for a folder that exists (argparse names the option in the message)."""
+    path = Path(text).expanduser()
+    if not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: {'is a file' if path.exists() else 'no such folder'}; expected "
+                                         "the dataset folder")
+    return path
 
 
 def parse_sets(items: list[str]) -> dict:
@@ -228,16 +238,17 @@ def _cmd_bench(args) -> None:
     from sim.bench import bench_ik, bench_task, bench_vector
 
     check_output_file(args.json, "--json")
+    _check_bench_flags(args)
     if args.threads is not None:
         from sim.tasks.scene import TORCH_THREADS_ENV
 
         os.environ[TORCH_THREADS_ENV] = str(args.threads)  # read when the first scene is built
     if args.ik:
-        result = [bench_ik(args.robot, args.episodes, clearance) for clearance in (0.05, 0.0)]
+        result = [bench_ik(args.robot or "panda", args.episodes or 5, clearance) for clearance in (0.05, 0.0)]
     else:
         result = bench_task(args.task, args.predictor, args.steps, runtime=args.runtime)
         if args.envs:
-            result["vector"] = bench_vector(args.task, args.envs, predictor=args.predictor, workers=args.workers,
+            result["vector"] = bench_vector(args.task, args.envs, predictor=args.predictor, workers=args.workers or 1,
                                             runtime=args.runtime[0])
         if result["machine"]["busy"]:
             print(f"unimask-sim bench: warning: other processes kept {100 * result['machine']['cpu_busy_before']:.0f} "
@@ -245,6 +256,26 @@ def _cmd_bench(args) -> None:
     print(json.dumps(result, indent=2))
     if args.json:
         write_json_atomic(args.json, result)
+
+
+def _check_bench_flags(args) -> None:
+    """Flags that only work together, and --predictor, checked before anything is timed (as a scenario's
+    ``predictor.name``, blamed on the flag)."""
+    from sim.scenario import PredictorConfig
+
+    if not args.ik and (args.robot or args.episodes):
+        raise UsageError(f"{'--robot' if args.robot else '--episodes'} is for --ik (the IK's timing); add --ik")
+    if args.ik and args.envs:
+        raise UsageError("--envs times the Gymnasium environments, --ik the IK alone: give one of them")
+    if args.workers is not None and not args.envs:
+        raise UsageError("--workers splits --envs N environments over processes; add --envs")
+    if args.ik:
+        return
+    for runtime in args.runtime:
+        try:
+            PredictorConfig(name=args.predictor, runtime=runtime)
+        except ValueError as err:
+            raise UsageError(f"--predictor {args.predictor} (--runtime {runtime}): {err}") from None
 
 
 def _cmd_robot(args) -> None:

@@ -269,8 +269,11 @@ class Scenario:
 SECTIONS = ("motion", "perception", "predictor", "handover", "teleop", "scenario", "robot")
 
 
-def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = None) -> tuple[Scenario, dict]:
-    """Validate a scenario table (after applying dotted-key ``overrides``); returns (scenario, resolved table)."""
+def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = None,
+                   overrides_from: str = "--set") -> tuple[Scenario, dict]:
+    """Validate a scenario table (after applying dotted-key ``overrides``); returns (scenario, resolved table).
+    An error that only the overrides cause is blamed on them, as ``overrides_from`` ("--set", or
+    "[sweep.grid] cell" for a sweep's cell) with the key and value."""
     original, data = data, copy.deepcopy(data)
     for key, value in (overrides or {}).items():
         section, _, name = key.partition(".")
@@ -284,7 +287,7 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
     try:
         scenario = load_dataclass(Scenario, data, source)
     except ConfigError as err:
-        raise _blamed_on_set(err, original, source, overrides or {}) from None
+        raise _blamed_on_set(err, original, source, overrides or {}, overrides_from) from None
     if scenario.scenario.task == "handover_to_human" and scenario.motion.source != "dynamic_handover":
         raise ConfigError(f"{source}: task 'handover_to_human' needs 'motion.source' = 'dynamic_handover' (recorded "
                           f"receivers), got {scenario.motion.source!r}")
@@ -304,9 +307,10 @@ def parse_scenario(data: dict, source: str, overrides: dict[str, Any] | None = N
     return scenario, data
 
 
-def _blamed_on_set(err: ConfigError, original: dict, source: str, overrides: dict[str, Any]) -> ConfigError:
-    """The error, blamed on ``--set`` when the file alone is valid: on the override whose key the message names
-    (or on all of them), with its value."""
+def _blamed_on_set(err: ConfigError, original: dict, source: str, overrides: dict[str, Any],
+                   overrides_from: str = "--set") -> ConfigError:
+    """The error, blamed on the overrides (``--set``, or a sweep's grid cell) when the file alone is valid: on
+    the override whose key the message names (or on all of them), with its value."""
     if not overrides:
         return err
     try:
@@ -317,8 +321,11 @@ def _blamed_on_set(err: ConfigError, original: dict, source: str, overrides: dic
     named = [k for k in overrides if k in reason]  # 'handover.timeout_s'
     in_table = [k for k in overrides if f"[{k.partition('.')[0]}]" in reason]  # "invalid [predictor]: ..."
     blamed = named or in_table or list(overrides)
-    sets = ", ".join(f"--set {k}={overrides[k]!r}" for k in blamed)
-    return ConfigError(f"{sets} (on {source}): {reason}")
+    if overrides_from == "--set":  # each one is an option of its own: --set a=1, --set b=2
+        named = ", ".join(f"--set {k}={overrides[k]!r}" for k in blamed)
+    else:
+        named = f"{overrides_from} " + ", ".join(f"{k}={overrides[k]!r}" for k in blamed)
+    return ConfigError(f"{named} (on {source}): {reason}")
 
 
 def _check_real_handover(scenario: Scenario, source: str) -> None:

@@ -23,6 +23,8 @@ from sim.sweep_report import aggregate_sweep, cell_name, read_cell
 
 __all__ = ["run_sweep", "check_resumable"]
 
+GRID_CELL = "[sweep.grid] cell"  # what a cell's error is blamed on: the grid's values, not --set
+
 
 def _run_cells(data: dict, source: str, overrides: dict, seeds: list[int], out_dirs: list[str],
                data_root: str | None) -> list[dict]:
@@ -30,7 +32,7 @@ def _run_cells(data: dict, source: str, overrides: dict, seeds: list[int], out_d
     import torch
 
     torch.set_num_threads(1)  # one process per core
-    scenario, _ = parse_scenario(data, source, overrides)
+    scenario, _ = parse_scenario(data, source, overrides, GRID_CELL)
     try:
         if len(seeds) == 1:
             return [run_scenario(scenario, seeds[0], out_dirs[0], data_root=data_root, progress=False)]
@@ -105,7 +107,7 @@ def check_resumable(data: dict, source: str, out_dir: str | Path) -> list[tuple[
     scenario, _ = parse_scenario(data, source)
     todo = []
     for overrides, seed in sweep_cells(scenario):
-        cell_scenario, _ = parse_scenario(data, source, overrides)
+        cell_scenario, _ = parse_scenario(data, source, overrides, GRID_CELL)
         cell = Path(out_dir) / "cells" / cell_name(overrides, seed)
         if read_cell(cell) is None:
             todo.append((overrides, seed))

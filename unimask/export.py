@@ -90,7 +90,12 @@ def export_onnx(model: UniMaskM, meta: dict, path: str | Path) -> Path:
     finally:
         exporter_log.setLevel(level)
     program.model.metadata_props["unimask"] = json.dumps(_portable_meta(model, meta))
-    return atomic_write(path, program.save)
+
+    def save_and_read_back(tmp: Path) -> None:  # a file its own reader would refuse is never left at ``path``
+        program.save(tmp)
+        OnnxPredictor(tmp)
+
+    return atomic_write(path, save_and_read_back)
 
 
 def _portable_meta(model: UniMaskM, meta: dict) -> dict:
@@ -98,6 +103,7 @@ def _portable_meta(model: UniMaskM, meta: dict) -> dict:
     skeleton = model.skeleton
     return {"checkpoint": Path(str(meta.get("path", ""))).name, "frame": meta.get("frame"), "fps": meta.get("fps"),
             "t_obs": meta.get("t_obs"), "t_pred": meta.get("t_pred"), "window": model.config.window,
+            "channels": model.config.channels,
             "skeleton": skeleton.to_dict(), "predicted_joints": [skeleton.joint_names[j] for j in skeleton.predicted],
             "data_mean": model.data_mean.tolist(), "data_std": model.data_std.tolist(),
             "inputs": "x_fill: (x - data_mean) / data_std with every hidden entry filled as unimask.fill.fill_missing "
@@ -171,6 +177,7 @@ class OnnxPredictor(ModelPredictor):
         except Exception as err:  # onnxruntime raises its own exception types
             raise CheckpointError(f"{onnx_path}: not an ONNX model ONNX Runtime can run ({err})") from None
         meta = read_metadata(onnx_path, self.session.get_modelmeta().custom_metadata_map)
+        _check_signature(onnx_path, self.session)
         super().__init__(None, meta)
         self.checkpoint_name = Path(meta.get("checkpoint") or onnx_path).stem
         self._mean, self._std = torch.tensor(meta["data_mean"]), torch.tensor(meta["data_std"])
@@ -183,12 +190,41 @@ class OnnxPredictor(ModelPredictor):
             raise CheckpointError(f"{path}: the model's frame is {meta['frame']!r}; this use needs {frame!r}")
         if skeleton is not None and (diff := meta["skeleton"].same_as(skeleton)):
             raise CheckpointError(f"{path}: the model's skeleton does not match the one in use ({diff})")
+        if int(meta.get("channels", 3)) != 3:
+            raise CheckpointError(f"{path}: the model takes {meta['channels']} channels per joint; this use needs "
+                                  "positions (3)")
         return self
 
     def _run(self, x: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+        """The model on a window; what it returns is checked as it leaves it (shape, finite), so that a model's
+        fault is named by its file, not by whatever trips over its output later."""
+        path = self.meta["path"]
         x_fill = fill_missing((x - self._mean) / self._std, visible)
-        out = self.session.run(None, {"x_fill": x_fill.numpy(), "visible": visible.numpy()})[0]
+        try:
+            out = self.session.run(None, {"x_fill": x_fill.numpy(), "visible": visible.numpy()})[0]
+        except Exception as err:  # onnxruntime raises its own exception types
+            reason = " ".join(str(err).split())[:300]
+            raise CheckpointError(f"{path}: ONNX Runtime failed on inputs x_fill {tuple(x_fill.shape)} float32 and "
+                                  f"visible {tuple(visible.shape)} bool ({reason})") from None
+        if out.shape != tuple(x.shape):
+            raise CheckpointError(f"{path}: the model returned prediction of shape {out.shape}; expected "
+                                  f"{tuple(x.shape)}, as its input x_fill")
+        if not np.isfinite(out).all():
+            kind = "NaN" if np.isnan(out).any() else "inf"
+            raise CheckpointError(f"{path}: the ONNX model returned {kind} in its prediction")
         return torch.from_numpy(out)
+
+
+def _check_signature(onnx_path: str | Path, session) -> None:
+    """The inputs ``x_fill`` and ``visible`` and the output ``prediction`` that :func:`export_onnx` writes, each
+    of rank 4, 3 and 4; CheckpointError names what the file has instead."""
+    expected = {"x_fill": 4, "visible": 3}
+    found = {i.name: len(i.shape) for i in session.get_inputs()}
+    outputs = [o.name for o in session.get_outputs()]
+    if found != expected or outputs[:1] != ["prediction"]:
+        raise CheckpointError(f"{onnx_path}: the model's inputs are {found or 'none'} and outputs {outputs} (name: "
+                              "rank); expected inputs x_fill (B, T, J, C) and visible (B, T, J), output prediction, "
+                              "as unimask export writes")
 
 
 def read_metadata(onnx_path: str | Path, metadata: dict[str, str]) -> dict:
@@ -205,7 +241,7 @@ def read_metadata(onnx_path: str | Path, metadata: dict[str, str]) -> dict:
         raise CheckpointError(f"{onnx_path}: metadata 'unimask' lacks {', '.join(missing)}")
     try:
         skeleton = h36m_skeleton() if meta["skeleton"] == "h36m" else Skeleton.from_dict(meta["skeleton"])
-        shape = (skeleton.num_predicted, 3)
+        shape = (skeleton.num_predicted, int(meta.get("channels", 3)))  # 3: positions; LaFAN1's 9: and 6D rotations
         for key in ("data_mean", "data_std"):
             value = np.asarray(meta[key], dtype=np.float32)
             if value.shape not in (shape, shape[1:]) or not np.isfinite(value).all():
