@@ -134,3 +134,64 @@ def test_an_env_leaves_the_process_threads_alone_unless_asked(caplog):
     finally:
         torch.set_num_threads(torch_before)
         threadpoolctl.threadpool_limits(blas_before)
+
+
+def _check_reset_mask(vector, mode: str) -> None:
+    """``options={"reset_mask": m}``: the masked environments start the seed's episode (as a fresh one
+    would), the others keep their episode and last observation; other keys are refused by name."""
+    vector.reset(seed=[10, 11, 12])
+    actions = np.zeros((3, *vector.single_action_space.shape), np.float32)
+    for _ in range(3):
+        before, *_ = vector.step(actions)
+    mask = np.array([True, False, False])
+    obs, info = vector.reset(seed=[20, 21, 22], options={"reset_mask": mask})
+    fresh, _ = TeleopEnv(**FAST).reset(seed=20)
+    for key in obs:
+        np.testing.assert_array_equal(obs[key][0], fresh[key], err_msg=key)
+        np.testing.assert_array_equal(obs[key][1:], before[key][1:], err_msg=key)
+    np.testing.assert_array_equal(info["_outcome"], mask)  # infos of the reset environments only
+    obs, *_ = vector.step(actions)
+    np.testing.assert_allclose(obs["time"][:, 0] * 250, [1, 4, 4])  # the others' episodes went on
+    if mode == "vector_entry_point":  # Gymnasium's own modes check the mask themselves
+        with pytest.raises(ValueError, match=r"options\['reset_mask'\] must be a bool array of shape \(3,\)"):
+            vector.reset(options={"reset_mask": np.array([1, 0, 0])})
+    with pytest.raises(ValueError, match="unknown option 'latency_s'"):
+        vector.reset(options={"reset_mask": mask, "latency_s": 0.1})
+
+
+@pytest.mark.parametrize("mode", ["sync", "vector_entry_point"])
+def test_reset_mask_in_the_in_process_vector_modes(mode):
+    vector = gym.make_vec(TELEOP, num_envs=3, vectorization_mode=mode, **FAST)
+    try:
+        _check_reset_mask(vector, mode)
+    finally:
+        vector.close()
+
+
+@pytest.mark.parametrize("mode, extra", [("async", {"vector_kwargs": {"context": "spawn"}}),
+                                         ("vector_entry_point", {"workers": 2})], ids=["async", "sharded"])
+def test_reset_mask_in_the_worker_process_vector_modes(mode, extra):
+    """Sharded over two processes (2 + 1 environments), the mask resets part of the first shard and none of
+    the second."""
+    vector = gym.make_vec(TELEOP, num_envs=3, vectorization_mode=mode, **FAST, **extra)
+    try:
+        _check_reset_mask(vector, mode)
+    finally:
+        vector.close()
+
+
+def test_a_sharded_workers_exception_reaches_the_caller_with_its_traceback():
+    vector = gym.make_vec(TELEOP, num_envs=2, workers=2, vectorization_mode="vector_entry_point", **FAST)
+    try:
+        vector.reset(seed=0)
+        wrong = np.zeros((2, 3), np.float32)  # not the avatar's action shape: the workers' envs refuse it
+        with pytest.raises(ValueError, match="action must be") as raised:
+            vector.step(wrong)
+        message = str(raised.value)
+        assert "in a ShardedVectorEnv worker" in message and "Traceback (most recent call last)" in message
+        assert "in _check_action" in message  # the worker's frames, not the parent's
+    finally:
+        vector.close()
+    with pytest.raises(Exception, match=r"(?s)in a ShardedVectorEnv worker.*Traceback") as raised:
+        gym.make_vec(TELEOP, num_envs=2, workers=2, vectorization_mode="vector_entry_point", predictor="no-such")
+    assert "no-such" in str(raised.value)
