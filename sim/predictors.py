@@ -150,7 +150,7 @@ class CheckedPredictor:
             return None
         spread = np.asarray(spread, dtype=np.float64)
         if spread.shape != (self.t_pred, self._joints, 3) or not np.isfinite(spread).all() or (spread < 0).any():
-            raise PredictorError(f"{self._label}: spread() at t = {self._t:.3f} s (step {self._steps}) returned "
-                                 f"{spread.shape}; expected ({self.t_pred}, {self._joints}, 3) finite standard "
+            raise PredictorError(f"{self._label}: spread() at t = {self._t:.3f} s returned {spread.shape} at step "
+                                 f"{self._steps}; expected ({self.t_pred}, {self._joints}, 3) finite standard "
                                  "deviations >= 0 [m], or None")
         return spread
