@@ -76,16 +76,23 @@ def write_run_report(out_dir: str | Path, metrics: dict) -> Path:
     return path
 
 
-def write_sweep_report(out_dir: str | Path, name: str, summary: Sequence[dict], grid: Sequence[str]) -> Path:
-    """``out_dir/report.html``: the summary table (every metric with its interval columns), the sweep plot,
-    the comparison if ``compare.json`` is there, and the provenance."""
+def write_sweep_report(out_dir: str | Path, name: str, summary: Sequence[dict], grid: Sequence[str],
+                       phases: Sequence[dict] = ()) -> Path:
+    """``out_dir/report.html``: the summary table (every metric with its interval columns), where the time
+    goes (``phases``: per grid point, seconds per policy phase, :func:`sim.sweep_report.phase_rows`), the sweep
+    plot, the comparison if ``compare.json`` is there, and the provenance."""
     out_dir = Path(out_dir)
     columns = list(dict.fromkeys(k for row in summary for k in row))
     shown = [*grid, "n", *[c for c in columns if c not in grid and c != "n"]]
     body = [f"<p>{len(summary)} grid points, {sum(int(r.get('n', 0)) for r in summary)} episodes; per-episode rows "
             "in <a href='episodes.csv'>episodes.csv</a>, the summary in <a href='summary.csv'>summary.csv</a>.</p>",
-            "<h2>Summary (means with 95 % intervals, rates with Wilson intervals)</h2>", _table(summary, shown),
-            _figure(out_dir / "sweep.png")]
+            "<h2>Summary (means with 95 % intervals, rates with Wilson intervals)</h2>", _table(summary, shown)]
+    if phases:
+        body += ["<h2>Where the time goes</h2><p>Seconds an episode spent in each phase of the robot's policy, "
+                 "mean [95 % interval], per grid point: a predictor that hands over sooner shows which phase it "
+                 "shortens (for example less waiting because it sets off earlier).</p>",
+                 _table(phases, list(phases[0]))]
+    body.append(_figure(out_dir / "sweep.png"))
     compare = out_dir / "compare.json"
     if compare.is_file():
         body.append(f"<h2>Paired comparison</h2><pre>{html.escape(compare.read_text())}</pre>")

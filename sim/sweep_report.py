@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import re
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +30,7 @@ from sim.tasks.handover_to_human import OUTCOMES_TO_HUMAN
 
 FAILURES = tuple(o for o in (*OUTCOMES, *OUTCOMES_TO_HUMAN) if o != "success")
 
-__all__ = ["summary_markdown", "cell_name", "aggregate_sweep", "compare_sweep", "read_episodes"]
+__all__ = ["summary_markdown", "phase_markdown", "cell_name", "aggregate_sweep", "compare_sweep", "read_episodes"]
 
 
 def cell_name(overrides: dict[str, Any], seed: int) -> str:
@@ -104,7 +105,7 @@ def aggregate_sweep(scenario: Scenario, out_dir: Path) -> list[dict]:
         series = next((k for k in grid if k != x_key), None)
         y_keys = list(task_class(scenario.scenario.task).sweep_plot_keys)
         plot_sweep(out_dir / "sweep.png", summary, x_key, series, y_keys)
-    write_sweep_report(out_dir, scenario.name, summary, grid)
+    write_sweep_report(out_dir, scenario.name, summary, grid, phase_rows(summary, grid, phase_order(scenario.scenario.task)))
     return summary
 
 
@@ -192,7 +193,43 @@ def summary_markdown(summary: list[dict], task: str, grid: list[str]) -> str:
             interval = f" [{low:.3g}, {high:.3g}]" if _is_number(low) and _is_number(high) else ""
             cells.append(f"{value:.3g}{interval}")
         lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    phases = phase_markdown(summary, grid, phase_order(task))
+    return "\n".join(lines) + (f"\n\nWhere the time goes (seconds per policy phase, mean [95 %]):\n\n{phases}"
+                               if phases else "")
+
+
+def phase_order(task: str) -> tuple[str, ...]:
+    """The built-in policy's phases of ``task`` in the order it goes through them (a plug-in's come
+    alphabetically)."""
+    return getattr(getattr(task_class(task), "default_policy", None), "PHASES", ())
+
+
+def phase_rows(summary: Sequence[dict], grid: Sequence[str], order: Sequence[str] = ()) -> list[dict]:
+    """Per grid point, the mean seconds an episode spent in each policy phase (``phase_s.<phase>_mean``) as
+    "mean [95 % interval]": where a predictor wins or loses time. The phases in ``order`` first (the policy's
+    own order), then any others. Empty when the policy reports no phases."""
+    keys = dict.fromkeys(k for row in summary for k in row)
+    found = [m.group(1) for k in keys if (m := re.fullmatch(r"phase_s\.(.+)_mean", k))]
+    phases = [p for p in order if p in found] + sorted(set(found) - set(order))
+    if not phases:
+        return []
+    rows = []
+    for row in summary:
+        cells = {**{k: row.get(k, "") for k in grid}, "n": row["n"]}
+        for phase in phases:
+            mean, low, high = (row.get(f"phase_s.{phase}_{end}") for end in ("mean", "ci95_low", "ci95_high"))
+            cells[phase] = f"{mean:.2f} [{low:.2f}, {high:.2f}]" if all(map(_is_number, (mean, low, high))) else "—"
+        rows.append(cells)
+    return rows
+
+
+def phase_markdown(summary: Sequence[dict], grid: Sequence[str], order: Sequence[str] = ()) -> str:
+    """:func:`phase_rows` as a Markdown table (``""`` when the policy reports no phases)."""
+    rows = phase_rows(summary, grid, order)
+    if not rows:
+        return ""
+    lines = ["| " + " | ".join(rows[0]) + " |", "|" + "---|" * len(rows[0])]
+    return "\n".join(lines + ["| " + " | ".join(str(v) for v in r.values()) + " |" for r in rows])
 
 
 # --- paired comparisons ---------------------------------------------------------------------------------

@@ -49,3 +49,27 @@ def test_a_start_abandoned_is_counted(giver_take, monkeypatch):  # noqa: F811
             break
         task.step()
     assert task.metrics()["abandoned_starts"] == 4  # on for calls 1-4, 10-14, 20-24, 30-34; off after each
+
+
+def test_the_sweep_summary_and_report_show_where_the_time_goes(tmp_path):
+    from sim.report import write_json
+    from sim.scenario import parse_scenario
+    from sim.sweep_report import aggregate_sweep, cell_name, summary_markdown
+
+    grid = {"predictor.name": ["fast", "slow"]}
+    scenario, _ = parse_scenario({"scenario": {"name": "m", "task": "handover_to_human"},
+                                  "motion": {"source": "dynamic_handover", "split": "test"},
+                                  "sweep": {"seeds": 2, "grid": grid}},
+                                 "m.toml")
+    for name, waits in (("fast", (1.0, 2.0)), ("slow", (3.0, 5.0))):
+        for seed, wait in enumerate(waits):
+            metrics = {"task": "handover_to_human", "seed": seed, "predictor": name, "outcome": "success",
+                       "time_to_transfer_s": 2.0 + wait, "phase_s": {"wait": wait, "bring": 1.5, "retreat": 0.5}}
+            write_json(tmp_path / "cells" / cell_name({"predictor.name": name}, seed) / "metrics.json", metrics)
+    summary = aggregate_sweep(scenario, tmp_path)
+    table = summary_markdown(summary, "handover_to_human", ["predictor.name"])
+    phases = table.split("Where the time goes")[1]
+    assert "| predictor.name | n | wait | bring | retreat |" in phases
+    assert "| slow | 2 | 4.00 [" in phases and "| fast | 2 | 1.50 [" in phases  # the mean wait per predictor
+    report = (tmp_path / "report.html").read_text()
+    assert "Where the time goes" in report and "<td>4.00 [" in report
