@@ -1,5 +1,6 @@
-"""Gymnasium environments as an RL user meets them: registration, spaces, determinism, vector envs, the
-reward's ordering, terminated vs truncated, the agent's speed limit."""
+"""Gymnasium environments as an RL user meets them: registration, spaces, determinism, vector envs,
+terminated vs truncated, the agent's speed limit (the reward's ordering: tests/test_env_reward.py; reset
+options, info, reset_mask, threads: tests/test_env_contracts.py)."""
 
 import subprocess
 import sys
@@ -69,19 +70,6 @@ def test_flat_observations_for_an_mlp_policy():
     assert obs.ndim == 1 and obs.shape == env.observation_space.shape and obs in env.observation_space
     obs, *_ = env.step(env.action_space.sample())
     assert obs in env.observation_space
-
-
-def test_success_outscores_a_timeout_which_outscores_a_contact():
-    """Real episodes: the testbed's own policy (expert_action) hands over; holding still times out; driving
-    the shoulder and elbow forward strikes the human."""
-    env = gym.make(HANDOVER, predictor="oracle")  # the policy hands over surely with perfect foresight
-    success = _episode(env, lambda e, obs: e.unwrapped.expert_action())
-    timeout = _episode(env, lambda e, obs: np.zeros(8, np.float32))
-    contact = _episode(env, lambda e, obs: np.array([0, 1, 0, 1, 0, 0, 0, 1], np.float32))
-    assert [r[3]["outcome"] for r in (success, timeout, contact)] == ["success", "timeout", "contact"]
-    assert success[0] > timeout[0] > contact[0]
-    assert success[1:3] == (True, False) and contact[1:3] == (True, False)
-    assert timeout[1:3] == (False, True)  # the time limit truncates; it is not a terminal state
 
 
 def test_the_agent_is_held_to_the_gripper_speed_and_joint_velocity_limits():
