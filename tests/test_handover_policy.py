@@ -145,3 +145,24 @@ def test_the_gripper_closes_on_a_still_object_and_with_close_rest_s_not_on_a_mov
     else:
         assert "closed" not in moving
         assert still.index("closed") == round(rest_s / task.dt)  # after the window's estimates, no sooner
+
+
+@pytest.mark.parametrize("replan_m", [0.0, 0.05])
+def test_the_reach_target_is_kept_within_the_replanning_distance(replan_m):
+    clip = reach_handover(seed=0)
+    task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle",
+                        HandoverConfig(replan_m=replan_m))
+    percept, policy = _offered_percept(task), task.policy
+    policy.reset()
+    ee = np.zeros(3)  # far from the pre-grasp point: the policy stays in "reach"
+    first = policy(percept, ee)[0].copy()
+    jittered = policy(_shifted(percept, np.array([0.0, 0.03, 0.0])), ee)[0]  # the estimate 3 cm aside
+    assert policy.phase == "reach"
+    # The pre-grasp point is the meeting point backed off along the approach, whose direction follows the
+    # object's estimate now: kept, the target turns with it by a few mm; replanned, it follows the 3 cm.
+    if replan_m:  # under 5 cm: kept
+        assert np.linalg.norm(jittered - first) < 0.005
+        moved = policy(_shifted(percept, np.array([0.0, 0.06, 0.0])), ee)[0]  # 6 cm: replanned
+        assert np.linalg.norm(moved - first - [0.0, 0.06, 0.0]) < 0.01
+    else:
+        assert np.linalg.norm(jittered - first - [0.0, 0.03, 0.0]) < 0.005

@@ -84,8 +84,9 @@ class HandoverConfig:
             this many spreads (k sigma) about the forecast meeting point. A sure forecast (k sigma below the
             distance to reacting's target) is followed to within k sigma; a forecast so unsure that the ball
             holds reacting's target acts as reacting does. 0 switches it off; not with ``commit_sigma_m``.
-        replan_m: robot-to-human: the built-in policy keeps its target until the new one is this far from it
-            (hysteresis against replanning on every step's jitter); 0 replans every step [m].
+        replan_m: the built-in policies keep their target until the new one is this far from it (hysteresis
+            against replanning on every step's jitter): human to robot, the reach phase's meeting point; robot
+            to human, where to bring the object. 0 replans every step [m].
     """
 
     hand: Literal["right", "left"] = "right"

@@ -44,7 +44,8 @@ class HandoverPolicy:
       at the *meeting point*, where the offered hand comes to rest. Without anticipation that is where the
       object is now; with it, the first forecast frame up to ``lookahead_s`` at which the object is slower
       than ``rest_speed_mps`` (when none is, where the object is now: the forecast does not say where the
-      hand will stop);
+      hand will stop). With ``replan_m`` > 0 the meeting point is kept until a new one is that far from it
+      (a forecast's first resting frame can jump between steps);
     - "approach": once at the pre-grasp point of the object's current estimate, move in onto it;
     - "close": within ``grasp_distance_m`` (and, with ``close_rest_s``, once the perceived object has been at
       rest that long: :func:`rest_velocity` below ``rest_speed_mps``), close the gripper and hold still; a miss
@@ -65,6 +66,7 @@ class HandoverPolicy:
         self.phase = "wait"
         self._grasp_target: np.ndarray | None = None
         self._seen: list[np.ndarray] = []
+        self._meeting = KeptTarget()
 
     def __call__(self, percept: Percept, ee: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
         task, cfg = self.task, self.task.config
@@ -91,7 +93,7 @@ class HandoverPolicy:
         meeting = task.meeting_point(percept)
         meeting = None if meeting is None else task.grasp_point(meeting)
         if meeting is None:
-            self.phase = "wait"  # nothing offered (yet, or any more)
+            self.phase, self._meeting.value = "wait", None  # nothing offered (yet, or any more)
         elif self.phase == "wait":
             self.phase = "reach"
         distance = np.linalg.norm(ee - grasp_now)
@@ -107,8 +109,20 @@ class HandoverPolicy:
         if self.phase == "approach":
             return grasp_now, quat, "open"
         if self.phase == "reach":
-            return meeting + away * cfg.pregrasp_m, quat, "open"
+            return self._meeting(meeting, cfg.replan_m) + away * cfg.pregrasp_m, quat, "open"
         return task.ready_position, quat, "open"
+
+
+class KeptTarget:
+    """Hysteresis for a policy's target: the last one kept until a new one is ``distance`` away from it."""
+
+    def __init__(self) -> None:
+        self.value: np.ndarray | None = None
+
+    def __call__(self, target: np.ndarray, distance: float) -> np.ndarray:
+        if self.value is None or np.linalg.norm(target - self.value) >= distance:
+            self.value = np.array(target, dtype=float)
+        return self.value
 
 
 def rest_velocity(points: np.ndarray, dt: float) -> np.ndarray:

@@ -32,6 +32,7 @@ from sim.safety import subtree_geoms
 from sim.tasks.handover import HandoverTask
 from sim.tasks.handover_metrics import HandoverStep, _round, shared_metrics
 from sim.tasks.handover_object import robot_human_contacts
+from sim.tasks.handover_policy import KeptTarget
 from sim.tasks.perceiver import Percept
 
 __all__ = ["GivingPolicy", "HandoverToHumanTask", "OUTCOMES_TO_HUMAN"]
@@ -62,7 +63,7 @@ class GivingPolicy:
 
     def reset(self) -> None:
         self.phase = "wait"
-        self._target: np.ndarray | None = None
+        self._target = KeptTarget()
         self.commitment: float | None = None  # w of the last hedged step (1: the forecast followed)
         self.decision: tuple[int, np.ndarray] | None = None  # (frame, forecast point) when the target changed
         self._previous: np.ndarray | None = None
@@ -76,7 +77,7 @@ class GivingPolicy:
         found = task.meeting_frame(percept)
         self.phase = "wait" if found is None else "bring"
         target = task.ready_position if found is None else self._hedged(percept, *found)
-        kept = self._kept(target)
+        kept = self._target(target, task.config.replan_m)
         moved = self._previous is None or np.linalg.norm(kept - self._previous) > 1e-6
         self.decision = found if found is not None and moved else None
         self._previous = kept
@@ -94,12 +95,6 @@ class GivingPolicy:
             gap = float(np.linalg.norm(reacting - point))
             self.commitment = 1.0 - min(1.0, cfg.hedge_sigmas * sigma / gap) if gap > 1e-9 else 1.0
         return reacting + self.commitment * (point - reacting)
-
-    def _kept(self, target: np.ndarray) -> np.ndarray:
-        """Hysteresis: the last target until the new one is ``replan_m`` away from it."""
-        if self._target is None or np.linalg.norm(target - self._target) >= self.task.config.replan_m:
-            self._target = np.array(target, dtype=float)
-        return self._target
 
 
 class HandoverToHumanTask(HandoverTask):
