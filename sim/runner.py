@@ -56,7 +56,8 @@ def run_scenario(scenario: Scenario, seed: int, out_dir: str | Path, *, video: b
         if writer is not None:
             writer.discard()  # no half-written temporary video left behind
         raise
-    bar.close()
+    finally:
+        bar.close()  # an error mid-episode leaves no half-drawn bar on the terminal line
     return _write_run(out_dir, scenario, seed, task, records, writer)
 
 

@@ -54,6 +54,13 @@ class FaultyPolicy:
         if self.n == 3:
             return [][0]
         return np.asarray(ee, float), np.array([1.0, 0.0, 0.0, 0.0]), "open"
+
+class NanPolicy(FaultyPolicy):
+    """Holds still, then at its third step asks for a NaN target."""
+    def __call__(self, percept, ee):
+        self.n += 1
+        target = np.full(3, np.nan) if self.n == 3 else np.asarray(ee, float)
+        return target, np.array([1.0, 0.0, 0.0, 0.0]), "open"
 '''
 
 
@@ -112,6 +119,40 @@ def test_a_plugin_policy_raising_is_blamed_on_it_by_module_class_and_line(tmp_pa
     assert not (tmp_path / "o").exists()
 
 
+def test_a_plugin_policy_returning_nan_is_named_as_the_scenario_names_it_with_the_step(tmp_path, capsys, plugins,
+                                                                                      monkeypatch):
+    import tqdm
+
+    closed = []
+
+    class Bar(tqdm.tqdm):
+        def close(self):
+            closed.append(True)
+            super().close()
+
+    monkeypatch.setattr(tqdm, "tqdm", Bar)  # the runner's progress bar, to see it closed on the error
+    path = tmp_path / "h.toml"
+    path.write_text(HANDOVER)
+    assert sim_main(["run", str(path), "--set", f'handover.policy="{plugins}:NanPolicy"',
+                     "--out", str(tmp_path / "o")]) == 2
+    one_line_error(capsys, f"handover.policy '{plugins}:NanPolicy' at step 3 (t = 0.080 s): target must be 3 finite "
+                           "numbers [m], got array([nan, nan, nan])")
+    assert closed == [True]  # the bar closed, although the episode raised
+
+
+def test_the_built_in_policy_is_named_as_built_in_with_the_step():
+    from sim.tasks.handover_policy import check_command
+
+    class GivingPolicy:  # a built-in policy is named by its class ("" is the scenario's default policy)
+        phase = "wait"
+
+    ok = (np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), "open")
+    assert check_command(GivingPolicy(), ok, "", 1, 0.0)[2] == "open"
+    with pytest.raises(ValueError, match=r"^the built-in policy GivingPolicy at step 7 \(t = 0\.240 s\): gripper "
+                                         r"must be 'open' or 'closed', got 'ajar'$"):
+        check_command(GivingPolicy(), (*ok[:2], "ajar"), "", 7, 0.24)
+
+
 def test_a_failed_run_leaves_the_finished_run_in_its_folder_as_it_was(tmp_path, capsys, scenario, plugins):
     out = tmp_path / "run"
     assert sim_main(["run", str(scenario), "--out", str(out)]) == 0
@@ -141,6 +182,24 @@ def test_a_checkpoint_with_nan_weights_is_refused_where_it_is_read(tmp_path, cap
     one_line_error(capsys, f"{nan_checkpoint}: weight '", "holds NaN; every forecast of this model would be non-finite")
     assert sim_main(["run", str(scenario), "--set", f"predictor.name={nan_checkpoint}", "--out", str(tmp_path / "o")]) == 2
     one_line_error(capsys, "--set predictor.name=", "holds NaN")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_torch_model_returning_nan_is_named_by_its_checkpoint_where_it_leaves_it(tmp_path, capsys, monkeypatch,
+                                                                                   scenario):
+    from unimask.checkpoints import CheckpointError
+    from unimask.model import UniMaskM
+    from unimask.online import load_predictor
+
+    predictor = load_predictor("h36m-world")
+    x, visible = torch.zeros(1, predictor.window, 22, 3), torch.ones(1, predictor.window, 22, dtype=torch.bool)
+    assert torch.isfinite(predictor(x, visible)).all()
+    monkeypatch.setattr(UniMaskM, "forward", lambda self, x, visible: torch.full_like(x, float("nan")))
+    path = predictor.meta["path"]
+    with pytest.raises(CheckpointError, match=rf"^{path}: the model returned NaN in its forecast of a window of"):
+        predictor(x, visible)
+    assert sim_main(["run", str(scenario), "--set", "predictor.name=h36m-world", "--out", str(tmp_path / "o")]) == 2
+    one_line_error(capsys, f"{path}: the model returned NaN in its forecast")
     assert not (tmp_path / "o").exists()
 
 

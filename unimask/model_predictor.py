@@ -44,4 +44,12 @@ class ModelPredictor:
         return self._run(x.float(), visible)[:, :frames].to(dtype)
 
     def _run(self, x: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
-        return self.model(x, visible)
+        """The network on a window; its output checked finite as it leaves it: finite weights can still meet
+        an input they overflow on, and a NaN is named here, by the checkpoint, not by what trips over it later
+        (one reduction per call, a few microseconds beside the network's milliseconds)."""
+        out = self.model(x, visible)
+        if not torch.isfinite(out).all():
+            kind = "NaN" if torch.isnan(out).any() else "inf"
+            raise CheckpointError(f"{self.meta['path']}: the model returned {kind} in its forecast of a window of "
+                                  f"{tuple(x.shape)} with finite weights (an input far outside its training data?)")
+        return out

@@ -447,7 +447,8 @@ class HandoverTask:
         percept = self.perceive() if percept is None else percept
         start = time.perf_counter()
         ee = self.data.site(self.robot.ee_site).xpos.copy()
-        target, quat, gripper = check_command(self.policy, self.policy(percept, ee))
+        target, quat, gripper = check_command(self.policy, self.policy(percept, ee), self.config.policy,
+                                              self.step_index + 1, percept.t)
         self.phase_s[self.phase] = self.phase_s.get(self.phase, 0.0) + self.dt  # where the episode's time goes
         command = self.arm.solve(self.limit_speed(target), quat, gripper=gripper)
         self.ik_collision_steps += command.collision_engaged

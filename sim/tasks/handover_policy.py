@@ -145,20 +145,23 @@ def load_policy(spec: str) -> type:
                       "reset() and __call__(percept, ee) -> (target, quat, gripper), see sim.tasks.handover_policy")
 
 
-def check_command(policy, command) -> tuple[np.ndarray, np.ndarray, str]:
-    """A policy's output checked: (target (3,) finite [m], unit quaternion (4,), "open" | "closed")."""
-    name = type(policy).__name__
+def check_command(policy, command, spec: str, step: int, t: float) -> tuple[np.ndarray, np.ndarray, str]:
+    """A policy's output checked: (target (3,) finite [m], unit quaternion (4,), "open" | "closed"). An error
+    names the policy as the scenario does (``spec``, ``handover.policy``; "" for the built-in), the control
+    ``step`` (1 = the episode's first) and its time ``t`` [s]."""
+    name = f"handover.policy {spec!r}" if spec else f"the built-in policy {type(policy).__name__}"
+    where = f"{name} at step {step} (t = {t:.3f} s)"
     try:
         target, quat, gripper = command
     except (TypeError, ValueError):
-        raise ValueError(f"policy {name} returned {command!r}; expected (target, quat, gripper)") from None
+        raise ValueError(f"{where} returned {command!r}; expected (target, quat, gripper)") from None
     target, quat = np.asarray(target, dtype=float), np.asarray(quat, dtype=float)
     if target.shape != (3,) or not np.isfinite(target).all():
-        raise ValueError(f"policy {name}: target must be 3 finite numbers [m], got {target!r}")
+        raise ValueError(f"{where}: target must be 3 finite numbers [m], got {target!r}")
     if quat.shape != (4,) or not np.isfinite(quat).all() or abs(np.linalg.norm(quat) - 1.0) > 1e-3:
-        raise ValueError(f"policy {name}: quat must be a unit quaternion (w, x, y, z), got {quat!r}")
+        raise ValueError(f"{where}: quat must be a unit quaternion (w, x, y, z), got {quat!r}")
     if gripper not in GRIPPER_COMMANDS:
-        raise ValueError(f"policy {name}: gripper must be 'open' or 'closed', got {gripper!r}")
+        raise ValueError(f"{where}: gripper must be 'open' or 'closed', got {gripper!r}")
     if not isinstance(getattr(policy, "phase", None), str):
-        raise ValueError(f"policy {name}: needs a str attribute 'phase' (what it is doing, for the records)")
+        raise ValueError(f"{where}: needs a str attribute 'phase' (what it is doing, for the records)")
     return target, quat, gripper
