@@ -11,9 +11,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+import threadpoolctl
 import torch
 
-from sim.scenario import build_task, load_scenario
+from sim.scenario import PredictorConfig, build_task, load_scenario
 
 __all__ = ["STAGES", "TASK_SCENARIOS", "bench_ik", "bench_task", "bench_vector"]
 
@@ -26,31 +27,64 @@ STAGES = ("replay", "occlusion", "predictor", "plan", "physics")
 
 
 def bench_task(task: str = "handover", predictor: str = "h36m-world", steps: int = 250, warmup: int = 15,
-               runtime: str | tuple[str, ...] = "torch") -> dict:
+               runtime: str | tuple[str, ...] = "torch", spread: bool = False) -> dict:
     """Time ``steps`` control steps of the task's scenario (episodes of seeds 0, 1, … back to back) and
     report per-stage medians [ms]: ``replay`` (posing the human, forward kinematics), ``occlusion`` (the
     perception models, ray casts included), ``predictor``, ``plan`` (policy and IK, or the avatar's
     retargeting), ``physics`` (the control period's MuJoCo steps and the task's rules), and ``total``, the
     median of whole steps (not the sum of the medians). ``runtime``: what runs a checkpoint's network; with
     several, each plays the same episodes and their steps alternate, so that the machine's drifting speed
-    reaches them alike (``"runtimes"`` in the result: each one's medians)."""
+    reaches them alike (``"runtimes"`` in the result: each one's medians). ``spread``: the checkpoint's plain
+    forecast against the same with its calibrated spread (``predictor.params = {spread = true}``), their
+    steps alternating likewise (``"spread"`` in the result: both one's medians and the ratios).
+
+    Raises:
+        ValueError: ``spread`` with a predictor that gives no calibrated spread, or with several runtimes.
+    """
     runtimes = (runtime,) if isinstance(runtime, str) else tuple(runtime)
     path, overrides = TASK_SCENARIOS[task]
-    players = [_Episodes(load_scenario(path, {**overrides, "predictor.name": predictor, "predictor.runtime": r})[0])
-               for r in runtimes]
+    variants = _predictor_variants(predictor, runtimes, spread)
+    players = {label: _Episodes(load_scenario(path, {**overrides, **sets})[0]) for label, sets in variants.items()}
     state = machine()  # before the run, so that the run itself is not counted as load
     for k in range(warmup + steps):
-        for player in players:
+        for player in players.values():
             player.step(record=k >= warmup)
-    first, step_ms = players[0], players[0].medians()
+    first = next(iter(players.values()))
+    step_ms = first.medians()
     result = {"task": task, "scenario": path.name, "predictor": predictor, "runtime": runtimes[0],
               "control_hz": first.task.control_hz, "physics_substeps": first.task.substeps, "steps": steps,
               "episodes": first.seed, "step_ms": step_ms,
               "realtime_factor": round(1000.0 / first.task.control_hz / step_ms["total"], 2),
               "machine": {**state, "torch_threads": torch.get_num_threads()}}  # threads as the tasks set them
-    if len(players) > 1:
-        result["runtimes"] = {r: player.medians() for r, player in zip(runtimes, players)}
+    if spread:
+        result["spread"] = _spread_against_plain(players["plain"].medians(), players["spread"].medians())
+    elif len(players) > 1:
+        result["runtimes"] = {r: player.medians() for r, player in players.items()}
     return result
+
+
+def _predictor_variants(predictor: str, runtimes: tuple[str, ...], spread: bool) -> dict[str, dict]:
+    """The ``[predictor]`` settings of each player that :func:`bench_task` interleaves, by label: one per
+    runtime, or with ``spread`` the plain forecast ("plain") and the one with its spread ("spread")."""
+    plain = {"predictor.name": predictor, "predictor.runtime": runtimes[0]}
+    if not spread:
+        return {r: {**plain, "predictor.runtime": r} for r in runtimes}
+    if runtimes != ("torch",):
+        raise ValueError(f"--spread times a checkpoint on torch, its spread's only runtime; got --runtime "
+                         f"{' '.join(runtimes)}")
+    try:
+        PredictorConfig(name=predictor, params={"spread": True})
+    except ValueError as err:
+        raise ValueError(f"--spread: predictor {predictor!r} gives no calibrated spread to time against its plain "
+                         f"forecast ({err})") from None
+    return {"plain": plain, "spread": {**plain, "predictor.params": {"spread": True}}}
+
+
+def _spread_against_plain(plain: dict[str, float], spread: dict[str, float]) -> dict:
+    """Both players' medians [ms] and the spread's cost as ratios of medians: the predictor stage's, a step's."""
+    return {"plain_ms": plain, "spread_ms": spread,
+            "predictor_ratio": round(spread["predictor"] / plain["predictor"], 2),
+            "total_ratio": round(spread["total"] / plain["total"], 2)}
 
 
 class _Episodes:
@@ -78,19 +112,21 @@ class _Episodes:
 
 
 def bench_vector(task: str = "handover", num_envs: int = 16, steps: int = 40, predictor: str = "h36m-world",
-                 workers: int = 1, rounds: int = 5, runtime: str = "torch") -> dict:
+                 workers: int = 1, rounds: int = 5, runtime: str = "torch", threads: int = 1) -> dict:
     """Environment steps per second of the Gymnasium environment, ``num_envs`` of them in the batched vector
     env (one predictor call per step for all, or per process with ``workers`` > 1) against one environment
     alone, the same random actions (seeded) and seeds, episodes reset as they end. The two alternate for
     ``rounds`` rounds (``steps`` vector steps, then a third as many environment steps of the single one),
     so that the machine's drifting speed reaches both alike; the speed-up is the median of the rounds'
-    ratios."""
+    ratios. Every process, this one and each worker, runs torch and BLAS on ``threads`` threads (1: what
+    docs/results.md's figures ran with; an environment leaves a process's threads alone unless told,
+    :mod:`sim.envs`); the result records them."""
     import gymnasium as gym
 
     env_id = {"handover": "sim:unimask_sim/Handover-v0", "teleop": "sim:unimask_sim/Teleop-v0"}[task]
     vector = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", predictor=predictor,
-                          workers=workers, predictor_runtime=runtime)
-    single = gym.make(env_id, predictor=predictor, predictor_runtime=runtime)
+                          workers=workers, predictor_runtime=runtime, threads=threads)
+    single = gym.make(env_id, predictor=predictor, predictor_runtime=runtime, threads=threads)
     space = vector.single_action_space
     actions = np.random.default_rng(0).uniform(-0.3, 0.3, (rounds * steps + 3, num_envs, *space.shape))
     actions = actions.astype(space.dtype)
@@ -120,7 +156,13 @@ def bench_vector(task: str = "handover", num_envs: int = 16, steps: int = 40, pr
             "single_env_steps_per_s": round(float(np.median(single_rates)), 1),
             "speedup": round(float(np.median(ratios)), 2), "round_speedups": [round(x, 2) for x in ratios],
             "rounds": rounds, "workers": workers, "task": task, "predictor": predictor, "runtime": runtime,
-            "torch_threads": torch.get_num_threads()}
+            "threads_per_process": threads, "torch_threads": torch.get_num_threads(), "blas_threads": _blas_threads()}
+
+
+def _blas_threads() -> int | None:
+    """The threads numpy's BLAS runs on in this process now (None: no BLAS found)."""
+    counts = [pool["num_threads"] for pool in threadpoolctl.threadpool_info() if pool["user_api"] == "blas"]
+    return max(counts) if counts else None
 
 
 def _timed(task):

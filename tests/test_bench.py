@@ -73,3 +73,47 @@ def test_bench_envs_reports_batched_against_single_throughput(tmp_path):
     assert vector["envs"] == 2 and vector["env_steps_per_s"] > 0 and vector["single_env_steps_per_s"] > 0
     assert len(vector["round_speedups"]) == vector["rounds"] == 5  # vector and single alternate, round by round
     assert vector["speedup"] == pytest.approx(float(np.median(vector["round_speedups"])), abs=0.01)
+
+
+def test_bench_spread_times_the_forecast_with_its_spread_against_without_it_interleaved():
+    result = bench_task("handover", "h36m-world-handover", steps=3, warmup=1, spread=True)
+    spread = result["spread"]
+    assert set(spread["plain_ms"]) == set(spread["spread_ms"]) == {*STAGES, "total"}
+    assert spread["plain_ms"] == result["step_ms"]  # the plain player is the one the result's medians are of
+    assert spread["predictor_ratio"] == round(spread["spread_ms"]["predictor"] / spread["plain_ms"]["predictor"], 2)
+    assert spread["total_ratio"] == round(spread["spread_ms"]["total"] / spread["plain_ms"]["total"], 2)
+    assert spread["predictor_ratio"] > 1.5  # 8 hypotheses a call against one: the spread really ran
+
+
+@pytest.mark.parametrize(("predictor", "runtime", "needle"), [
+    ("h36m-world", "torch", "--spread: predictor 'h36m-world' gives no calibrated spread to time against its plain "
+                            "forecast (params: spread = true, but checkpoint 'h36m-world' has no calibrated spread"),
+    ("zero-velocity", "torch", "--spread: predictor 'zero-velocity' gives no calibrated spread"),
+    ("h36m-world-handover", ("torch", "onnxruntime"), "--spread times a checkpoint on torch, its spread's only "
+                                                      "runtime; got --runtime torch onnxruntime"),
+])
+def test_bench_spread_is_refused_in_one_line_where_there_is_no_spread_to_time(monkeypatch, predictor, runtime, needle):
+    import sim.bench
+
+    monkeypatch.setattr(sim.bench, "_Episodes", None)  # refused before any episode is built or timed
+    with pytest.raises(ValueError) as err:
+        bench_task("handover", predictor, steps=1, runtime=runtime, spread=True)
+    assert needle in str(err.value) and "\n" not in str(err.value)
+
+
+def test_bench_vector_runs_every_process_on_one_thread_and_records_it():
+    import threadpoolctl
+    import torch
+
+    from sim.bench import bench_vector
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        with threadpoolctl.threadpool_limits(2, user_api="blas"):  # a trainer's process, say: not one thread
+            result = bench_vector("handover", num_envs=2, steps=3, predictor="zero-velocity", rounds=1)
+            blas_after = [p["num_threads"] for p in threadpoolctl.threadpool_info() if p["user_api"] == "blas"]
+            assert torch.get_num_threads() == 1 and set(blas_after) == {1}
+    finally:
+        torch.set_num_threads(before)
+    assert (result["threads_per_process"], result["torch_threads"], result["blas_threads"]) == (1, 1, 1)
