@@ -15,6 +15,7 @@ nav:
       - Add a scenario: guides/scenario.md
       - Run a sweep on a cluster: guides/cluster.md
       - Train on your own data: guides/training.md
+      - Train a policy with RL: guides/rl.md
   - Scenario reference: scenarios.md
   - Bad input: bad-input.md
   - Results: results.md

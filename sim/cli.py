@@ -71,6 +71,9 @@ def build_parser() -> CliParser:
     be.add_argument("--runtime", nargs="+", default=["torch"], choices=("torch", "onnxruntime"),
                     help="what runs a checkpoint's network (onnxruntime: pip install 'unimask-sim[onnx]'); "
                          "two: both timed on the same episodes, their steps alternating ('runtimes' in the JSON)")
+    be.add_argument("--spread", action="store_true",
+                    help="time the checkpoint's calibrated spread (predictor.params = {spread = true}) against its "
+                         "plain forecast, their steps alternating ('spread' in the JSON: medians and ratios)")
     be.add_argument("--threads", type=int_option(1, 1024),
                     help="torch intra-op threads of the control loop (default 1, or $UNIMASK_SIM_TORCH_THREADS)")
     be.add_argument("--envs", type=int_option(1, 256),
@@ -246,7 +249,7 @@ def _cmd_bench(args) -> None:
     if args.ik:
         result = [bench_ik(args.robot or "panda", args.episodes or 5, clearance) for clearance in (0.05, 0.0)]
     else:
-        result = bench_task(args.task, args.predictor, args.steps, runtime=args.runtime)
+        result = bench_task(args.task, args.predictor, args.steps, runtime=args.runtime, spread=args.spread)
         if args.envs:
             result["vector"] = bench_vector(args.task, args.envs, predictor=args.predictor, workers=args.workers or 1,
                                             runtime=args.runtime[0])
@@ -265,6 +268,8 @@ def _check_bench_flags(args) -> None:
 
     if not args.ik and (args.robot or args.episodes):
         raise UsageError(f"{'--robot' if args.robot else '--episodes'} is for --ik (the IK's timing); add --ik")
+    if args.ik and args.spread:
+        raise UsageError("--spread times a predictor's spread, --ik the IK alone: give one of them")
     if args.ik and args.envs:
         raise UsageError("--envs times the Gymnasium environments, --ik the IK alone: give one of them")
     if args.workers is not None and not args.envs:

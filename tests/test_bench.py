@@ -117,3 +117,13 @@ def test_bench_vector_runs_every_process_on_one_thread_and_records_it():
     finally:
         torch.set_num_threads(before)
     assert (result["threads_per_process"], result["torch_threads"], result["blas_threads"]) == (1, 1, 1)
+
+
+def test_bench_spread_flag_is_refused_for_a_predictor_without_a_spread_and_with_ik(capsys):
+    from sim.cli import main
+
+    assert main(["bench", "--spread", "--ik"]) == 2
+    assert "--spread" in capsys.readouterr().err
+    assert main(["bench", "--spread", "--predictor", "h36m-world", "--steps", "2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "spread" in err and len(err.splitlines()) == 1

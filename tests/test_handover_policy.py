@@ -84,7 +84,7 @@ def test_a_policy_returning_nonsense_is_named_with_what_was_expected():
     clip = reach_handover(seed=0)
     task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle",
                         HandoverConfig(policy=f"{__name__}:JunkPolicy"))
-    with pytest.raises(ValueError, match="policy JunkPolicy: target must be 3 finite numbers"):
+    with pytest.raises(ValueError, match=r"handover.policy '.*:JunkPolicy' at step 1 \(t = 0.000 s\): target must be 3 finite"):
         task.step()
 
 
