@@ -5,10 +5,18 @@ degrees of freedom are dropped before the solver: a replayed human adds about 10
 ``PostureTask``, limits ``ConfigurationLimit``, ``VelocityLimit`` and ``CollisionAvoidanceLimit`` when
 given; each call warm-starts from the previous solution. Outputs are joint targets for position actuators
 (``ctrl = q / gear``); the simulation's ``data`` is only read.
+
+With ``track_feedback`` the targets track the measured joints: each joint's target stays within its lead
+(velocity limit × the servo's time constant, :func:`sim.ik.servo_time_constants`) of where the joint is, so
+that the servo, which drives a joint at about lead / τ, stays within the limit; the clipped targets are the
+next call's warm start, so the IK cannot run ahead of the arm. Without it (the default) the IK is open loop:
+a blocked or lagging arm lets the targets run up to radians ahead, and the servo then catches up faster than
+the limit (issue 34).
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -29,6 +37,7 @@ from sim.ik import (
     joint_actuators,
     kinematics_at,
     name_id,
+    servo_time_constants,
     site_id,
     unit_quat,
 )
@@ -80,6 +89,8 @@ class ArmRetargeter:
         gripper_joints: names of the finger joints.
         arm_dofs: the arm joints' degrees of freedom in the model (the only ones IK moves).
         reach: stretched length from the shoulder to the end effector [m].
+        track_feedback: whether :meth:`solve` keeps the targets within :attr:`target_lead` of the measured joints.
+        max_speed_mps: with ``track_feedback``, the fastest any arm geom may be driven [m/s] (None: no cap).
 
     Example::
 
@@ -109,6 +120,8 @@ class ArmRetargeter:
         gripper_actuator: tuple[str, float, float] | None = None,
         avoid: Sequence[tuple[Sequence[int], Sequence[int], float]] = (),
         detection_distance_m: float = 0.15,
+        track_feedback: bool = False,
+        max_speed_mps: float | None = None,
     ) -> None:
         """Set up the IK problem.
 
@@ -137,6 +150,10 @@ class ArmRetargeter:
                 ``CollisionAvoidanceLimit``: no IK step brings a pair closer than the distance (pairs in
                 contact may not come closer). The other geoms are seen where the simulation has them now.
             detection_distance_m: pairs farther apart than this are left out of the QP [m].
+            track_feedback: keep each joint target within :attr:`target_lead` of the measured joint, and
+                warm-start the next call from the targets so clipped (needs ``velocity_limits``).
+            max_speed_mps: with ``track_feedback``, also shorten the leads so that no geom of the arm moves
+                faster than this [m/s] (:meth:`lead_bounded`); None: the joint limits alone.
 
         Raises:
             ValueError: an unknown site (listing the valid ones), an arm without two joints, a bad setting.
@@ -193,6 +210,7 @@ class ArmRetargeter:
         # IK moves the arm only: the human, the object and the fingers stay where the simulation has them.
         self.arm_dofs = np.asarray(arm_dofs, dtype=int)
         self._limits = [mink.ConfigurationLimit(ik)]
+        self._velocity_limits = None if velocity_limits is None else np.asarray(velocity_limits, dtype=float)
         if velocity_limits is not None:
             if control_dt is None or len(velocity_limits) != len(self.arm_joints):
                 raise ValueError(f"velocity_limits needs control_dt and one limit per arm joint "
@@ -207,6 +225,9 @@ class ArmRetargeter:
         self._limits += self.collision_limits
         self.reach = self._measure_reach() if reach is None else float(reach)
         self.reach_margin = reach_margin
+        self.track_feedback, self.max_speed_mps = bool(track_feedback), max_speed_mps
+        if self.track_feedback:
+            self.target_lead  # checked now: velocity limits and position servos  # noqa: B018
 
     # -- structure --
 
@@ -311,9 +332,60 @@ class ArmRetargeter:
                          self.iterations if iterations is None else iterations, self.damping, self._converged, 1e-7,
                          self.arm_dofs)
         joint_targets = self.configuration.q[self._arm_qadr]
+        if self.track_feedback:
+            joint_targets = self.lead_bounded(joint_targets, self.max_speed_mps)
+            self._commit(joint_targets)
         ctrl = self.with_gripper(ctrl_for(self.model, self.data.ctrl, self._arm_act, joint_targets), gripper)
         return ArmCommand(joint_targets, gripper_targets, ctrl, target, clamped, self._position_error(), steps,
                           self._collision_engaged())
+
+    @functools.cached_property
+    def target_lead(self) -> np.ndarray:
+        """(n_arm,) the most a joint target may lead its measured joint [rad]: velocity limit × servo time
+        constant, the lag at which the joint's position servo drives it at its limit.
+
+        Raises:
+            ValueError: no velocity limits were given, or an arm actuator is not a position servo.
+        """
+        if self._velocity_limits is None:
+            raise ValueError("a target lead needs the arm's velocity_limits (and control_dt)")
+        return self._velocity_limits * self._servo_tau
+
+    @functools.cached_property
+    def _servo_tau(self) -> np.ndarray:
+        """(n_arm,) the arm servos' time constants [s] (:func:`sim.ik.servo_time_constants`)."""
+        return servo_time_constants(self.model, self._arm_act)
+
+    def lead_bounded(self, joint_targets: npt.ArrayLike, max_speed_mps: float | None = None) -> np.ndarray:
+        """(n_arm,) arm joint targets [rad] clipped to the measured joints ± :attr:`target_lead`; with
+        ``max_speed_mps``, every lead then shortened by one factor so that no geom of the arm (its centre, as
+        :class:`sim.safety.SafetyMonitor` measures it) moves faster than ``max_speed_mps`` [m/s] at the
+        joint velocities the servos drive towards, lead / τ."""
+        measured = self.data.qpos[self._arm_qadr]
+        lead = np.clip(np.asarray(joint_targets, dtype=float) - measured, -self.target_lead, self.target_lead)
+        if max_speed_mps is not None:
+            speed = float(np.linalg.norm(self._geom_jacobians() @ (lead / self._servo_tau), axis=1).max())
+            lead *= min(1.0, max_speed_mps / speed) if speed > 0.0 else 1.0
+        return measured + lead
+
+    def _geom_jacobians(self) -> np.ndarray:
+        """(geoms, 3, n_arm) the translational Jacobians of the arm's geom centres in the simulation now."""
+        jac = np.zeros((len(self._arm_geoms), 3, self.model.nv))
+        for row, geom in zip(jac, self._arm_geoms):
+            mujoco.mj_jac(self.model, self.data, row, None, self.data.geom_xpos[geom], self.model.geom_bodyid[geom])
+        return jac[:, :, self.arm_dofs]
+
+    @functools.cached_property
+    def _arm_geoms(self) -> list[int]:
+        """The geoms the arm's joints move: those on the bodies below its first joint."""
+        root = int(self.model.jnt_bodyid[self._arm[0]])
+        return [g for g in range(self.model.ngeom) if in_subtree(self.model, int(self.model.geom_bodyid[g]), root)]
+
+    def _commit(self, joint_targets: np.ndarray) -> None:
+        """Make ``joint_targets`` the IK's configuration: what is commanded is the next call's warm start."""
+        q = self.configuration.q
+        q[self._arm_qadr] = joint_targets
+        self.configuration.update(q)
 
     def _collision_engaged(self) -> bool:
         return any(np.isfinite(limit.compute_qp_inequalities(self.configuration, IK_DT).h).any()

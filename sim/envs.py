@@ -14,7 +14,9 @@ Handover-v0
     Action (arm joints + 1,) in [-1, 1] (8 for the Panda): the arm's joint velocities as fractions of the
     robot's velocity limits (the joint targets integrate them, clipped to the joint ranges, and are slowed
     together so that the gripper moves at most ``max_speed_mps`` = 0.5 m/s), and the gripper (-1 closed,
-    +1 open).
+    +1 open). With a scenario's ``[robot] track_feedback = true`` the targets also track the measured joints:
+    each within its lead of its joint, all leads shortened so that no arm geom is driven faster than
+    ``max_speed_mps`` (:meth:`sim.arm.ArmRetargeter.lead_bounded`; docs/guides/rl.md, "Limits on the motion").
     Reward, four terms (``info["reward_<term>"]``, summing to the reward; scales in docs/guides/rl.md):
 
     - ``gripper_object`` and ``object_goal``: potential-based shaping, Φ(s') - Φ(s) for two potentials [m]:
@@ -394,6 +396,8 @@ class HandoverEnv(_TestbedEnv):
         task = self.task
         lo, hi = self._arm_range.T
         self._q_target = np.clip(self._q_target + self._joint_step(action[:-1]), lo, hi)
+        if task.robot.track_feedback:  # the targets lead the measured joints by at most the servos' lag at the limits
+            self._q_target = task.arm.lead_bounded(self._q_target, self.config.max_speed_mps)
         ctrl = task.data.ctrl.copy()
         ctrl[self._arm_act] = self._q_target
         task.act(task.arm.with_gripper(ctrl, float((action[-1] + 1.0) / 2.0)))

@@ -18,7 +18,7 @@ import qpsolvers
 
 __all__ = ["IK_DT", "IK_SOLVER", "ACTUATED_JOINT_TYPES", "KinematicCopy", "actuated_joints", "as_point", "body_id",
            "chain_joints", "ctrl_for", "in_subtree", "iterate", "joint_actuators", "kinematics_at", "name_id",
-           "site_id", "solve_on_dofs", "unit_quat"]
+           "servo_time_constants", "site_id", "solve_on_dofs", "unit_quat"]
 
 IK_SOLVER = "daqp"
 IK_DT = 1.0  # [s]; only scales the IK velocity, which is integrated over it: one full step per iteration
@@ -198,6 +198,27 @@ def ctrl_for(model: mujoco.MjModel, base_ctrl: np.ndarray, actuators: Sequence[i
         lo, hi = model.actuator_ctrlrange[act].T
         ctrl[act] = np.where(limited, np.clip(ctrl[act], lo, hi), ctrl[act])
     return ctrl
+
+
+def servo_time_constants(model: mujoco.MjModel, actuators: Sequence[int]) -> np.ndarray:
+    """(n,) the time constant [s] of each joint's position servo: a joint that a servo drives at a steady speed
+    lags its target by speed × τ, τ = (gear² kv + joint damping) / (gear² kp), from MuJoCo's
+    ``force = kp (ctrl − gear q) − kv gear q̇`` (the inertia only shapes the way there).
+
+    Raises:
+        ValueError: an actuator that is not a position servo (fixed gain kp > 0, affine bias −kp on the length).
+    """
+    act = np.asarray(actuators, dtype=int)
+    kp, kv = model.actuator_gainprm[act, 0], -model.actuator_biasprm[act, 2]
+    servo = ((model.actuator_gaintype[act] == mujoco.mjtGain.mjGAIN_FIXED) & (kp > 0)
+             & (model.actuator_biastype[act] == mujoco.mjtBias.mjBIAS_AFFINE)
+             & np.isclose(model.actuator_biasprm[act, 1], -kp))
+    if not servo.all():
+        names = ", ".join(model.actuator(int(a)).name for a in act[~servo])
+        raise ValueError(f"actuators {names} are not position servos (fixed gain kp > 0, bias -kp on the length)")
+    gear2 = model.actuator_gear[act, 0] ** 2
+    damping = model.dof_damping[model.jnt_dofadr[model.actuator_trnid[act, 0]]]
+    return (gear2 * kv + damping) / (gear2 * kp)
 
 
 def iterate(

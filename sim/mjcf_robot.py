@@ -43,7 +43,7 @@ def mjcf_robot(path: str | Path, *, gripper_actuator: str, gripper_open: float, 
                mount_pos: Sequence[float] | None = None, mount_yaw_deg: float = 0.0,
                elliptic_friction: bool = True, gripper_gain_scale: float = 1.0,
                finger_solref: Sequence[float] | None = None, finger_solimp: Sequence[float] | None = None,
-               name: str = "") -> RobotAdapter:
+               name: str = "", track_feedback: bool = False) -> RobotAdapter:
     """The adapter of a manipulator loaded from an MJCF file, checked against the file.
 
     Args:
@@ -65,6 +65,7 @@ def mjcf_robot(path: str | Path, *, gripper_actuator: str, gripper_open: float, 
         finger_solref: see :class:`MjcfSource`.
         finger_solimp: see :class:`MjcfSource`.
         name: the robot's name in reports (default: "mjcf:" and the file's stem).
+        track_feedback: see :class:`RobotAdapter` (needs ``velocity_limits``).
 
     Returns:
         An adapter whose part names carry the prefix "robot/", for :func:`load_scene_spec` and the tasks.
@@ -148,7 +149,7 @@ def mjcf_robot(path: str | Path, *, gripper_actuator: str, gripper_open: float, 
         finger_geoms=tuple(prefixed(model.geom(g).name) for g in finger_geoms),
         velocity_limits=tuple(float(v) for v in velocity_limits), elliptic_friction=elliptic_friction,
         gripper_actuator=prefixed(gripper_actuator), gripper_ctrl=(float(gripper_open), float(gripper_closed)),
-        source=source)
+        source=source, track_feedback=track_feedback)
 
 
 _ADDED_EE_SITE = "grasp_site"

@@ -29,6 +29,10 @@ class RobotAdapter:
             driven finger joint has a position actuator of its own (the built-ins).
         gripper_ctrl: that actuator's (open, closed) control values.
         source: where a robot loaded by path comes from (None for the built-ins).
+        track_feedback: the arm's joint targets track the measured joints, each within its lead (velocity
+            limit × servo time constant, :attr:`sim.arm.ArmRetargeter.target_lead`) of the joint, so that the
+            servos drive no joint past its limit; needs ``velocity_limits``. Off by default: the closed-loop
+            results so far were measured with open-loop targets (issue 34).
     """
 
     robot: str
@@ -40,6 +44,12 @@ class RobotAdapter:
     gripper_actuator: str = ""
     gripper_ctrl: tuple[float, ...] = ()
     source: MjcfSource | None = None
+    track_feedback: bool = False
+
+    def __post_init__(self) -> None:
+        if self.track_feedback and not self.velocity_limits:
+            raise ValueError(f"robot {self.robot!r}: track_feedback needs the arm's velocity_limits, and it declares "
+                             "none")
 
     def check(self, model: mujoco.MjModel) -> None:
         """Raise ValueError naming the first part this adapter names that ``model`` lacks (listing what it has)."""

@@ -213,6 +213,7 @@ class RobotConfig:
     gripper_gain_scale: float = 1.0
     finger_solref: tuple[float, float] | None = None
     finger_solimp: tuple[float, float, float] | None = None
+    track_feedback: bool = False  # any robot's: joint targets within a lead of the measured joints (RobotAdapter)
 
     def __post_init__(self) -> None:
         if self.mjcf:
@@ -223,16 +224,18 @@ class RobotConfig:
             self.adapter  # load and check the file now, before any work  # noqa: B018
         elif self.name not in ("", *ROBOT_ADAPTERS):
             raise ValueError(f"name must be one of {', '.join(ROBOT_ADAPTERS)}, got {self.name!r}")
-        elif set_keys := [f.name for f in dataclasses.fields(self) if f.name not in ("name", "mjcf")
+        elif set_keys := [f.name for f in dataclasses.fields(self) if f.name not in ("name", "mjcf", "track_feedback")
                           and getattr(self, f.name) != f.default]:  # a built-in has its own: they would be ignored
             raise ValueError(f"{', '.join(set_keys)}: adapter keys of a robot given by mjcf (a file); the built-in "
                              f"{self.name or DEFAULT_ROBOT!r} has its own; give mjcf = FILE or leave them out")
+        if self.track_feedback:
+            self.adapter  # checked now: the robot must declare velocity limits  # noqa: B018
 
     @functools.cached_property
     def adapter(self) -> RobotAdapter:
         """The robot's adapter (the built-in's, or the file's, checked)."""
         if not self.mjcf:
-            return ROBOT_ADAPTERS[self.name or DEFAULT_ROBOT]
+            return dataclasses.replace(ROBOT_ADAPTERS[self.name or DEFAULT_ROBOT], track_feedback=self.track_feedback)
         keys = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("name", "mjcf")}
         return mjcf_robot(self.mjcf, **keys)  # every other key is one of mjcf_robot's
 
