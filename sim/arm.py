@@ -365,7 +365,8 @@ class ArmRetargeter:
         lead = np.clip(np.asarray(joint_targets, dtype=float) - measured, -self.target_lead, self.target_lead)
         if max_speed_mps is not None:
             speed = float(np.linalg.norm(self._geom_jacobians() @ (lead / self._servo_tau), axis=1).max())
-            lead *= min(1.0, max_speed_mps / speed) if speed > 0.0 else 1.0
+            if speed > max_speed_mps:
+                lead *= max_speed_mps / speed
         return measured + lead
 
     def _geom_jacobians(self) -> np.ndarray:
