@@ -300,6 +300,7 @@ class ArmRetargeter:
         *,
         gripper: str | float = "open",
         iterations: int | None = None,
+        placing: bool = False,
     ) -> ArmCommand:
         """Joint targets that bring the end effector to a world target.
 
@@ -309,6 +310,8 @@ class ArmRetargeter:
                 orientation free.
             gripper: "open", "closed" or an opening fraction in [0, 1].
             iterations: IK iterations for this call (default: the constructor's).
+            placing: the pose is for placing the arm (set as its joints, as at an episode's start), not for
+                moving it: the targets are not bounded by ``track_feedback``'s lead.
 
         Returns:
             The command; ``clamped`` says whether the target was moved onto the reach sphere.
@@ -332,7 +335,7 @@ class ArmRetargeter:
                          self.iterations if iterations is None else iterations, self.damping, self._converged, 1e-7,
                          self.arm_dofs)
         joint_targets = self.configuration.q[self._arm_qadr]
-        if self.track_feedback:
+        if self.track_feedback and not placing:
             joint_targets = self.lead_bounded(joint_targets, self.max_speed_mps)
             self._commit(joint_targets)
         ctrl = self.with_gripper(ctrl_for(self.model, self.data.ctrl, self._arm_act, joint_targets), gripper)

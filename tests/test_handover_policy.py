@@ -166,3 +166,45 @@ def test_the_reach_target_is_kept_within_the_replanning_distance(replan_m):
         assert np.linalg.norm(moved - first - [0.0, 0.06, 0.0]) < 0.01
     else:
         assert np.linalg.norm(jittered - first - [0.0, 0.03, 0.0]) < 0.005
+
+
+def _hidden_hand(task, percept, drift):
+    """``percept`` with the offering hand's joints hidden and its reconstruction drifted by ``drift``."""
+    rows = list(task._joints.values())
+    visible, observed = percept.visible.copy(), percept.observed.copy()
+    visible[rows], observed[rows] = False, np.nan
+    return _shifted(percept, drift)._replace(visible=visible, observed=observed)
+
+
+@pytest.mark.parametrize("hidden_hand", ["predicted", "last_seen"])
+def test_a_hidden_hand_is_held_where_last_seen_or_taken_as_reconstructed(hidden_hand):
+    clip = reach_handover(seed=0)
+    task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle",
+                        HandoverConfig(hidden_hand=hidden_hand))
+    percept, policy = _offered_percept(task), task.policy
+    policy.reset()
+    policy.phase = "approach"
+    seen = task.grasp_point(task.object_point(percept.now, task.predicted_hand))
+    away, _ = task.approach_rotation(task.object_point(percept.now, task.predicted_hand))
+    ee = seen + away * 0.05  # 5 cm back along the approach: not yet closing, still approaching
+    np.testing.assert_allclose(policy(percept, ee)[0], seen, atol=1e-9)  # seen: where it is
+    drift = np.array([0.0, 0.04, 0.0])
+    target = policy(_hidden_hand(task, percept, drift), ee)[0]  # hidden, the reconstruction 4 cm aside
+    np.testing.assert_allclose(target, seen if hidden_hand == "last_seen" else seen + drift, atol=1e-9)
+
+
+def test_the_meeting_point_settles_on_the_present_once_the_hand_rests():
+    clip = reach_handover(seed=0)
+    task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle",
+                        HandoverConfig(settle_s=0.2))
+    percept, policy = _offered_percept(task), task.policy
+    policy.reset()
+    # The forecast says the hand will come to rest 10 cm further on, while the present estimate stays still.
+    ahead = percept._replace(future=percept.future + np.array([0.0, 0.10, 0.0]))
+    present = task.grasp_point(task.object_point(percept.now, task.predicted_hand))
+    away, _ = task.approach_rotation(task.object_point(percept.now, task.predicted_hand))
+    ee = np.zeros(3)
+    targets = [policy(ahead, ee)[0] for _ in range(round(0.2 * task.control_hz) + 1)]
+    assert policy.phase == "reach"
+    assert np.linalg.norm(targets[0] - (present + away * task.config.pregrasp_m)) > 0.05  # the forecast's
+    np.testing.assert_allclose(targets[-1], present + away * task.config.pregrasp_m, atol=1e-9)  # settled

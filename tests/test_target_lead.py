@@ -154,3 +154,12 @@ def test_tracking_off_in_the_env_gives_the_same_ctrl_as_no_robot_key(tmp_path) -
             env.step(action.astype(np.float32))
         ctrls.append(env.task.data.ctrl.copy())
     np.testing.assert_array_equal(*ctrls)
+
+
+def test_the_handover_task_builds_its_arm_with_the_scenario_key():
+    from sim.scenario import build_task
+
+    scenario, _ = load_scenario(SCENARIO, {"robot.track_feedback": True})
+    task = build_task(scenario, 0)
+    assert task.arm.track_feedback and task.arm.max_speed_mps == scenario.handover.max_speed_mps
+    assert not build_task(load_scenario(SCENARIO)[0], 0).arm.track_feedback

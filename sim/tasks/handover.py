@@ -156,7 +156,8 @@ class HandoverTask:
                                  control_dt=self.dt,
                                  gripper_actuator=(robot.gripper_actuator, *robot.gripper_ctrl)
                                  if robot.gripper_actuator else None,
-                                 avoid=[pair for pair in self.avoided_pairs() if pair[2] > 0.0])
+                                 avoid=[pair for pair in self.avoided_pairs() if pair[2] > 0.0],
+                                 track_feedback=robot.track_feedback, max_speed_mps=config.max_speed_mps)
         self._object_body = self.model.body("handover_object").id
         self._object_geom = self.model.geom("handover_object").id
         self.fingers = Fingers(self.model, robot.finger_geoms, self._object_geom)
@@ -279,7 +280,7 @@ class HandoverTask:
         """Put the arm (joints and actuator targets) at the ready pose, solved by IK from the home keyframe."""
         self.arm.reset()
         _, quat = self.approach_rotation(np.append(self._human_xy, self.ready_point[2]))
-        command = self.arm.solve(self.ready_point, quat, gripper="open", iterations=200)
+        command = self.arm.solve(self.ready_point, quat, gripper="open", iterations=200, placing=True)
         for name, q in zip(self.arm.arm_joints, command.joint_targets):
             self.data.qpos[self.model.jnt_qposadr[self.model.joint(name).id]] = q
         self.data.ctrl[:] = command.ctrl
@@ -376,6 +377,13 @@ class HandoverTask:
         towards_robot /= max(np.linalg.norm(towards_robot), 1e-9)
         end = joints[self._predicted_joints[list(self._joints)[1]]]
         return float((end - chest) @ towards_robot) >= self.config.offer_distance_m
+
+    def seen_object_point(self, percept: Percept) -> np.ndarray | None:
+        """The object's centre from the offering hand's observed joints at this step, None when any is hidden."""
+        rows = list(self._joints.values())
+        if not percept.visible[rows].all():
+            return None
+        return self.object_point(percept.observed, self._joints)
 
     def meeting_point(self, percept: Percept) -> np.ndarray | None:
         """Where the gripper should meet the object (its centre, world [m]), or None while no hand is offered.

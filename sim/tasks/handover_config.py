@@ -54,6 +54,13 @@ class HandoverConfig:
         close_rest_s: the built-in policy closes the gripper only once the perceived object has been at rest
             (its least-squares velocity over the last ``close_rest_s`` below ``rest_speed_mps``) [s]; 0 closes
             whenever the gripper is within ``grasp_distance_m``.
+        hidden_hand: human to robot: the built-in policy's estimate of the object now, "predicted" (from the
+            predictor's pose: as observed where seen, its reconstruction where hidden) or "last_seen" (from the
+            offering hand's last observation while its joints are hidden: a hand held out still is where it was
+            last seen, where a reconstruction can drift). The forecast meeting point is the predictor's either way.
+        settle_s: human to robot: once the object's present estimate has been at rest this long (least-squares
+            speed below ``rest_speed_mps``) with the hand offered, the built-in policy's meeting point is that
+            estimate rather than the forecast's first resting frame (the hand has arrived); 0 switches it off [s].
         object_offset_m: object centre beyond the hand's end joint, along the hand [m].
         object_shape: "cylinder", "box", "capsule" or "random" (drawn from the seed).
         object_radius_m: cylinder and capsule radius, half the box's width [m].
@@ -111,6 +118,8 @@ class HandoverConfig:
     approach_pitch_deg: float = 0.0
     grasp_depth_m: float = 0.0
     close_rest_s: float = 0.0
+    hidden_hand: Literal["predicted", "last_seen"] = "predicted"
+    settle_s: float = 0.0
     object_offset_m: float = 0.10
     object_shape: str = "random"
     object_radius_m: float = 0.025
@@ -138,6 +147,8 @@ class HandoverConfig:
     def __post_init__(self) -> None:
         if self.hand not in ("right", "left"):
             raise ValueError(f"hand must be 'right' or 'left', got {self.hand!r}")
+        if self.hidden_hand not in ("predicted", "last_seen"):
+            raise ValueError(f"hidden_hand must be 'predicted' or 'last_seen', got {self.hidden_hand!r}")
         load_policy(self.policy)  # a bad "module:Class" fails when the scenario loads, not mid-sweep
         if self.object_shape not in (*OBJECT_SHAPES, "random"):
             raise ValueError(f"object_shape must be one of {', '.join(OBJECT_SHAPES)}, random; got {self.object_shape!r}")
@@ -152,6 +163,7 @@ class HandoverConfig:
                             "approach_tolerance_m": (1e-3, 0.5, "[m]"), "grasp_distance_m": (1e-3, 0.2, "[m]"),
                             "approach_pitch_deg": (0.0, 60.0, "[deg]"),
                             "grasp_depth_m": (0.0, 0.1, "[m]"), "close_rest_s": (0.0, 2.0, "[s]"),
+                            "settle_s": (0.0, 2.0, "[s]"),
                             "object_offset_m": (0.0, 0.5, "[m]"), "object_radius_m": (0.005, 0.04, "[m]"),
                             "object_height_m": (0.02, 0.5, "[m]"), "object_mass_kg": (0.001, 5.0, "[kg]"),
                             "goal_m": (-1.0, 1.0, "[m]"), "goal_tolerance_m": (0.005, 0.5, "[m]"),

@@ -45,7 +45,8 @@ class HandoverPolicy:
       object is now; with it, the first forecast frame up to ``lookahead_s`` at which the object is slower
       than ``rest_speed_mps`` (when none is, where the object is now: the forecast does not say where the
       hand will stop). With ``replan_m`` > 0 the meeting point is kept until a new one is that far from it
-      (a forecast's first resting frame can jump between steps);
+      (a forecast's first resting frame can jump between steps); with ``settle_s`` > 0 it is the object's
+      present estimate once that has been at rest for ``settle_s`` (the hand has arrived);
     - "approach": once at the pre-grasp point of the object's current estimate, move in onto it;
     - "close": within ``grasp_distance_m`` (and, with ``close_rest_s``, once the perceived object has been at
       rest that long: :func:`rest_velocity` below ``rest_speed_mps``), close the gripper and hold still; a miss
@@ -67,18 +68,18 @@ class HandoverPolicy:
         self._grasp_target: np.ndarray | None = None
         self._seen: list[np.ndarray] = []
         self._meeting = KeptTarget()
+        self._last_seen: np.ndarray | None = None
 
     def __call__(self, percept: Percept, ee: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
         task, cfg = self.task, self.task.config
-        object_now = task.object_point(percept.now, task.predicted_hand)
+        object_now = self._object_now(percept)
         away, quat = task.approach_rotation(object_now)
         grasp_now = task.grasp_point(object_now)
         # The object's estimates over the last close_rest_s: the gripper closes only on an object at rest (closing
         # on a moving hand, the fingers catch the object's edge and tilt it in the hand's grip).
-        window = max(1, round(cfg.close_rest_s * task.control_hz))
-        self._seen = (self._seen + [object_now])[-(window + 1):]
-        at_rest = cfg.close_rest_s == 0.0 or (len(self._seen) > window and np.linalg.norm(
-            rest_velocity(np.array(self._seen), task.dt)) < cfg.rest_speed_mps)
+        close_window, settle_window = (max(1, round(s * task.control_hz)) for s in (cfg.close_rest_s, cfg.settle_s))
+        self._seen = (self._seen + [object_now])[-(max(close_window, settle_window) + 1):]
+        at_rest = cfg.close_rest_s == 0.0 or self._at_rest(close_window)
         if task.hold_pose is not None:  # the human let go: the robot has the object
             position, held_quat = task.hold_pose
             if not cfg.carry:
@@ -91,6 +92,8 @@ class HandoverPolicy:
             self.phase, self._grasp_target = "wait", None  # a miss: open and start over
         offered_now = task.offered(percept.now)
         meeting = task.meeting_point(percept)
+        if meeting is not None and offered_now and cfg.settle_s and self._at_rest(settle_window):
+            meeting = object_now  # the hand has arrived: where it is, not where a forecast says it will stop
         meeting = None if meeting is None else task.grasp_point(meeting)
         if meeting is None:
             self.phase, self._meeting.value = "wait", None  # nothing offered (yet, or any more)
@@ -111,6 +114,26 @@ class HandoverPolicy:
         if self.phase == "reach":
             return self._meeting(meeting, cfg.replan_m) + away * cfg.pregrasp_m, quat, "open"
         return task.ready_position, quat, "open"
+
+
+    def _object_now(self, percept: Percept) -> np.ndarray:
+        """The object's position now: from the predicted pose, or (``hidden_hand = "last_seen"``) from the
+        hand's last observation while its joints are hidden (a hand held out still is where it was last seen;
+        a reconstruction drifts)."""
+        task = self.task
+        if task.config.hidden_hand == "last_seen":
+            seen = task.seen_object_point(percept)
+            self._last_seen = self._last_seen if seen is None else seen
+            if self._last_seen is not None:
+                return self._last_seen
+        return task.object_point(percept.now, task.predicted_hand)
+
+    def _at_rest(self, window: int) -> bool:
+        """The object's last ``window`` + 1 estimates at rest: their least-squares speed below
+        ``rest_speed_mps``."""
+        seen = self._seen[-(window + 1):]
+        return len(seen) > window and bool(np.linalg.norm(rest_velocity(np.array(seen), self.task.dt))
+                                           < self.task.config.rest_speed_mps)
 
 
 class KeptTarget:
