@@ -75,9 +75,12 @@ def spearman(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def agreement(measure: np.ndarray, time: np.ndarray, rng: np.random.Generator) -> tuple[float, float, float, int]:
-    """(rho, lo, hi, predictors): Spearman over the predictors with a complete row, seeds resampled."""
-    keep = ~np.isnan(measure).any(axis=1) & ~np.isnan(time).any(axis=1)
+    """(rho, lo, hi, predictors): Spearman over the predictors that have the measure on most seeds (a
+    predictor that never set off has no meeting error), on the seeds where all of them have it, resampled."""
+    keep = np.isfinite(measure).mean(axis=1) >= 0.9
     measure, time = measure[keep], time[keep]
+    seeds = np.isfinite(measure).all(axis=0) & np.isfinite(time).all(axis=0)
+    measure, time = measure[:, seeds], time[:, seeds]
     if len(measure) < 3:
         return np.nan, np.nan, np.nan, int(keep.sum())
     rho = spearman(measure.mean(1, keepdims=True), time.mean(1, keepdims=True))[0]
