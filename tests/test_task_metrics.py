@@ -73,3 +73,22 @@ def test_the_sweep_summary_and_report_show_where_the_time_goes(tmp_path):
     assert "| slow | 2 | 4.00 [" in phases and "| fast | 2 | 1.50 [" in phases  # the mean wait per predictor
     report = (tmp_path / "report.html").read_text()
     assert "Where the time goes" in report and "<td>4.00 [" in report
+    for group in ("outcome", "time"):  # grouped by the question each metric answers
+        assert f"<h3>{group}</h3>" in report
+    assert "restricted mean (RMST" in report
+
+
+def test_the_run_report_groups_the_metrics_with_their_meaning_and_embeds_the_video(tmp_path):
+    import html
+
+    from sim.html_report import write_run_report
+    from sim.metric_glossary import describe
+
+    (tmp_path / "video.mp4").write_bytes(b"\x00\x00\x00\x18ftypmp42")
+    metrics = {"outcome": "success", "seed": 3, "predictor": "p", "min_robot_human_distance_m": 0.02,
+               "forecast_mm": {"400": 50.0}, "my_own_metric": 1.0, "versions": {"mujoco": "3"}}
+    report = write_run_report(tmp_path, metrics).read_text()
+    safety = report.split("<h3>safety</h3>")[1].split("<h3>")[0]
+    assert "min_robot_human_distance_m" in safety and html.escape(describe("min_robot_human_distance_m")[1]) in safety
+    assert "<h3>other</h3>" in report and "my_own_metric" in report.split("<h3>other</h3>")[1]
+    assert "src='data:video/mp4;base64," in report  # embedded: the page stands alone
