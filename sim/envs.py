@@ -329,7 +329,7 @@ class HandoverEnv(_TestbedEnv):
         opening = np.mean(data.qpos[self._grip_qadr] / self._grip_open)  # 0 shut … 1 fully open
         return np.concatenate([q, qvel, [opening], data.site(self.task.robot.ee_site).xpos])
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode.
 
         Args:
@@ -489,7 +489,7 @@ class TeleopEnv(_TestbedEnv):
         lo, hi = self._range.T
         return 2.0 * (self.task.data.qpos[self._act_qadr] - lo) / (hi - lo) - 1.0
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode.
 
         Args:
