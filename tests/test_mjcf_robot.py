@@ -175,3 +175,31 @@ def test_the_gripper_opening_is_the_gap_between_the_fingers(menagerie_like, hing
         assert gaps[1] == pytest.approx(0.068, abs=1e-6)
     else:  # 0.03 rad about hinges 0.2 m above the pads' 5.5 cm tops: each inner edge 4.35 mm outwards
         assert gaps[1] == pytest.approx(0.008 + 2 * 0.145 * np.sin(0.03), abs=2e-4)
+
+
+def test_a_six_joint_arm_by_path_gets_actions_and_observations_sized_from_its_arm(menagerie_like, tmp_path):
+    """The Panda with its wrist-roll joint removed (link7 fixed to link6): 6 arm joints, so 6 + 1 actions."""
+    from gymnasium.utils.env_checker import check_env
+
+    from sim.envs import HandoverEnv
+
+    text = re.sub(r'<joint name="joint7"[^>]*/>', "", menagerie_like.read_text())
+    text = re.sub(r'<general name="actuator7"[^>]*/>', "", text)
+    text = text.replace('qpos="0 -0.785 0 -2.356 0 1.571 0.785 0.04 0.04"', 'qpos="0 -0.785 0 -2.356 0 1.571 0.04 0.04"')
+    text = text.replace('ctrl="0 -0.785 0 -2.356 0 1.571 0.785 0.04"', 'ctrl="0 -0.785 0 -2.356 0 1.571 0.04"')
+    arm6 = tmp_path / "arm6.xml"
+    arm6.write_text(text)
+    scenario = tmp_path / "arm6.toml"
+    scenario.write_text(f'[scenario]\nname = "arm6"\ntask = "handover"\n[predictor]\nname = "zero-velocity"\n'
+                        f'[robot]\nmjcf = "{arm6}"\nee_body = "hand"\nee_offset_m = [0, 0, 0.0884]\n'
+                        f'gripper_actuator = "gripper"\ngripper_open = 0.04\ngripper_closed = 0.0\n')
+    env = HandoverEnv(scenario=str(scenario))
+    assert len(env.task.arm.arm_joints) == 6 and env.action_space.shape == (7,)
+    check_env(env, skip_render_check=True)
+    env.reset(seed=0)
+    before = env.task.data.qpos[env.task.model.jnt_qposadr[env.task.model.joint("robot/joint6").id]]
+    for _ in range(5):
+        *_, terminated, truncated, _ = env.step(np.full(7, 0.5, dtype=np.float32))
+    after = env.task.data.qpos[env.task.model.jnt_qposadr[env.task.model.joint("robot/joint6").id]]
+    assert after != before  # the last arm joint follows its action
+    env.close()
