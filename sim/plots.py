@@ -14,6 +14,7 @@ grid points of a sweep compare, intervals and n beside every point.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -206,15 +207,37 @@ def plot_sweep(path: str | Path, summary: Sequence[dict], x_key: str, series_key
         if not numeric:
             ax.set_xticks(range(len(xs)), [str(x) for x in xs], rotation=30, ha="right", fontsize=7)
             ax.set_xlim(-0.6, len(xs) - 0.4)
-        ax.set_xlabel(x_key)
-        ax.set_ylabel(f"{y_key} (95 % CI)")
+        ax.set_xlabel(_axis_words(x_key))
+        ax.set_ylabel(f"{_axis_words(y_key)}, 95 % CI", fontsize=8)
+        ax.set_title(f"{_axis_words(y_key)} by {_axis_words(x_key)}", fontsize=9)
         ax.grid(alpha=0.3)
     if series_key:
-        axes[0][0].legend(fontsize=7, title=series_key, title_fontsize=7)
+        axes[0][0].legend(fontsize=7, title=_axis_words(series_key), title_fontsize=7)
+    fig.suptitle(f"sweep: {len(summary)} grid points, n = {sum(int(r.get('n', 0)) for r in summary)} episodes",
+                 fontsize=9)
     fig.tight_layout()
     save_figure(fig, Path(path))
     plt.close(fig)
     return Path(path)
+
+
+_AXIS_WORDS = {"success_rate": "success rate", "time_to_handover_rmst_s": "time to handover, restricted mean [s]",
+               "time_to_transfer_rmst_s": "time to transfer, restricted mean [s]",
+               "tracking_error_mean_m_mean": "tracking error [m]", "residual_lag_s_mean": "residual lag [s]"}
+
+
+def _axis_words(key: str) -> str:
+    """A summary column or grid key in words: ``forecast_mm.400_mean`` → "forecast error at 400 ms [mm]",
+    ``perception.burst_p`` → "burst p (perception)"."""
+    if key in _AXIS_WORDS:
+        return _AXIS_WORDS[key]
+    if match := re.fullmatch(r"(hand_)?forecast_mm\.(\d+)_mean", key):
+        return f"{'hand ' if match.group(1) else ''}forecast error at {match.group(2)} ms [mm]"
+    section, _, name = key.rpartition(".")
+    if key == "predictor.name":
+        return "predictor"
+    words = name.removesuffix("_mean").replace("_", " ")
+    return f"{words} ({section})" if section in ("perception", "handover", "motion", "robot", "teleop") else words
 
 
 def _errorbar(ax, rows, x, y_key: str, ci: str, fmt: str, label: str) -> None:

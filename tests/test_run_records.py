@@ -80,3 +80,29 @@ def test_a_sweep_refuses_to_resume_cells_of_another_scenario(tmp_path):
     more = _sim("sweep", HANDOVER, *quick, "--set", "sweep.seeds=2", cwd=tmp_path)  # more seeds resume
     assert more.returncode == 0, more.stderr
     assert "ran 1 episodes" in more.stdout
+
+
+def test_sweep_plot_axes_and_titles_are_words_not_column_names(tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    from sim.plots import plot_sweep
+
+    titles, labels = [], []
+    real_save = matplotlib.figure.Figure.savefig
+
+    def record(fig, *args, **kwargs):
+        for ax in fig.axes:
+            titles.append(ax.get_title())
+            labels.extend([ax.get_xlabel(), ax.get_ylabel()])
+        titles.append(fig.get_suptitle())
+        return real_save(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", record)
+    summary = [{"perception.burst_p": p, "n": 5, "success_rate": 0.5, "success_rate_ci95_low": 0.2,
+                "success_rate_ci95_high": 0.8, "forecast_mm.400_mean": 60.0, "forecast_mm.400_ci95_low": 50.0,
+                "forecast_mm.400_ci95_high": 70.0} for p in (0.0, 0.3)]
+    plot_sweep(tmp_path / "sweep.png", summary, "perception.burst_p", None,
+               [("success_rate", "success_rate"), ("forecast_mm.400_mean", "forecast_mm.400")])
+    assert "success rate by burst p (perception)" in titles
+    assert "forecast error at 400 ms [mm], 95 % CI" in labels and "sweep: 2 grid points, n = 10 episodes" in titles
+    assert not any("_" in text for text in titles + labels)
