@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
@@ -77,8 +78,9 @@ def run_sweep(data: dict, source: str, out_dir: str | Path, *, workers: int = 1,
     todo = check_resumable(data, source, out_dir)
     root = None if data_root is None else str(data_root)
     jobs = _jobs(data, source, todo, out_dir, batch, root)
-    bar = tqdm(total=len(cells), initial=len(cells) - len(todo), desc=f"sweep {scenario.name}", unit="cell",
-               disable=not sys.stderr.isatty())  # in a log, carriage returns would run into an error's line
+    # In a log, a bar's carriage returns would run into an error's line: plain lines there instead.
+    bar = (tqdm(total=len(cells), initial=len(cells) - len(todo), desc=f"sweep {scenario.name}", unit="cell")
+           if sys.stderr.isatty() else _ProgressLines(f"sweep {scenario.name}", len(cells), len(cells) - len(todo)))
     if backend == "ray":
         _run_ray(jobs, workers, bar, on_cell)
     elif workers <= 1:
@@ -144,6 +146,23 @@ def _first_difference(expected: dict, found: dict, prefix: str = "") -> str:
         elif a != b:
             return f"{name} is {b!r} there, {a!r} here"
     return ""
+
+
+class _ProgressLines:
+    """A sweep's progress for a log (stderr not a terminal): one line per tenth of its cells."""
+
+    def __init__(self, name: str, total: int, done: int) -> None:
+        self.name, self.total, self.done, self.start = name, total, done, time.monotonic()
+
+    def update(self, cells: int) -> None:
+        tenth = max(1, self.total // 10)
+        before, self.done = self.done, self.done + cells
+        if self.done // tenth > before // tenth or self.done == self.total:
+            print(f"{self.name}: {self.done}/{self.total} cells, {time.monotonic() - self.start:.0f} s",
+                  file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        pass
 
 
 def _done(bar, on_cell, job) -> None:

@@ -336,3 +336,13 @@ def test_sweep_reports_episodes_per_second(tmp_path, capsys):
     assert re.search(r"ran 2 episodes in [\d.]+ s \([\d.]+ episodes/s, 1 worker", capsys.readouterr().out)
     assert main(["sweep", str(path), "--out", str(tmp_path / "s")]) == 0  # resumed: nothing left to run
     assert "ran 0 episodes" in capsys.readouterr().out
+
+
+def test_a_sweep_in_a_log_prints_plain_progress_lines(tmp_path, capsys):
+    scenario = {"scenario": {"name": "s", "task": "teleop"}, "perception": {"line_of_sight": False},
+                "predictor": {"name": "zero-velocity"}, "teleop": {"duration_s": 0.3},
+                "motion": {"name": "walk", "duration_s": 1.0}, "sweep": {"seeds": 2}}
+    run_sweep(scenario, "s.toml", tmp_path, workers=1)  # pytest's captured stderr is not a terminal
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert [line.split(",")[0] for line in lines] == ["sweep s: 1/2 cells", "sweep s: 2/2 cells"]
+    assert "\r" not in "".join(lines)
