@@ -115,7 +115,6 @@ class HandoverPolicy:
             return self._meeting(meeting, cfg.replan_m) + away * cfg.pregrasp_m, quat, "open"
         return task.ready_position, quat, "open"
 
-
     def _object_now(self, percept: Percept) -> np.ndarray:
         """The object's position now: from the predicted pose, or (``hidden_hand = "last_seen"``) from the
         hand's last observation while its joints are hidden (a hand held out still is where it was last seen;
