@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from test_hardening import one_line_error
 
 from sim.cli import main as sim_main
 from sim.scenario import parse_scenario
@@ -62,14 +63,6 @@ class NanPolicy(FaultyPolicy):
         target = np.full(3, np.nan) if self.n == 3 else np.asarray(ee, float)
         return target, np.array([1.0, 0.0, 0.0, 0.0]), "open"
 '''
-
-
-def one_line_error(capsys, *needles: str) -> str:
-    err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
-    for needle in needles:
-        assert needle in err, err
-    return err
 
 
 @pytest.fixture

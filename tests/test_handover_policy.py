@@ -116,16 +116,21 @@ def _offered_percept(task):
         task.step_index += 1
 
 
+def _offered_task(**config):
+    """The synthetic reach's task with ``config``, its first percept with the hand offered, and its policy."""
+    clip = reach_handover(seed=0)
+    task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle",
+                        HandoverConfig(**config))
+    return task, _offered_percept(task), task.policy
+
+
 def _shifted(percept, offset):
     return percept._replace(now=percept.now + offset, future=percept.future + offset)
 
 
 @pytest.mark.parametrize("rest_s", [0.0, 0.32])
 def test_the_gripper_closes_on_a_still_object_and_with_close_rest_s_not_on_a_moving_one(rest_s):
-    clip = reach_handover(seed=0)
-    task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle",
-                        HandoverConfig(close_rest_s=rest_s))
-    percept, policy = _offered_percept(task), task.policy
+    task, percept, policy = _offered_task(close_rest_s=rest_s)
     rng = np.random.default_rng(1)
 
     def run(velocity, steps):
@@ -149,10 +154,7 @@ def test_the_gripper_closes_on_a_still_object_and_with_close_rest_s_not_on_a_mov
 
 @pytest.mark.parametrize("replan_m", [0.0, 0.05])
 def test_the_reach_target_is_kept_within_the_replanning_distance(replan_m):
-    clip = reach_handover(seed=0)
-    task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle",
-                        HandoverConfig(replan_m=replan_m))
-    percept, policy = _offered_percept(task), task.policy
+    task, percept, policy = _offered_task(replan_m=replan_m)
     policy.reset()
     ee = np.zeros(3)  # far from the pre-grasp point: the policy stays in "reach"
     first = policy(percept, ee)[0].copy()
@@ -178,10 +180,7 @@ def _hidden_hand(task, percept, drift):
 
 @pytest.mark.parametrize("hidden_hand", ["predicted", "last_seen"])
 def test_a_hidden_hand_is_held_where_last_seen_or_taken_as_reconstructed(hidden_hand):
-    clip = reach_handover(seed=0)
-    task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle",
-                        HandoverConfig(hidden_hand=hidden_hand))
-    percept, policy = _offered_percept(task), task.policy
+    task, percept, policy = _offered_task(hidden_hand=hidden_hand)
     policy.reset()
     policy.phase = "approach"
     seen = task.grasp_point(task.object_point(percept.now, task.predicted_hand))
@@ -194,10 +193,7 @@ def test_a_hidden_hand_is_held_where_last_seen_or_taken_as_reconstructed(hidden_
 
 
 def test_the_meeting_point_settles_on_the_present_once_the_hand_rests():
-    clip = reach_handover(seed=0)
-    task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle",
-                        HandoverConfig(settle_s=0.2))
-    percept, policy = _offered_percept(task), task.policy
+    task, percept, policy = _offered_task(settle_s=0.2)
     policy.reset()
     # The forecast says the hand will come to rest 10 cm further on, while the present estimate stays still.
     ahead = percept._replace(future=percept.future + np.array([0.0, 0.10, 0.0]))
