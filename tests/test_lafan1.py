@@ -259,6 +259,29 @@ def test_resume_falls_back_to_the_published_best_weights_when_the_local_state_is
     assert torch.load(tmp_path / "run" / "last.pt", weights_only=True)["step"] == 4
 
 
+def test_resume_from_the_command_line_takes_the_committed_weights_on_a_fresh_machine(lafan_folder, tmp_path, capsys):
+    """``unimask train CONFIG --resume`` as docs/results.md runs it: with no OUT/last.pt it starts from the
+    committed ``publish`` file; with neither it refuses in one line, naming both."""
+    from unimask.cli import main
+
+    text = (Path(__file__).parents[1] / "configs" / "lafan1-inbetween.toml").read_text()
+    config = tmp_path / "tiny.toml"
+    config.write_text(text.replace("steps = 5500", "steps = 4").replace("batch_size = 32", "batch_size = 4")
+                      .replace("dim = 128", "dim = 32").replace("val_every = 500", "val_every = 2")
+                      .replace('name = "lafan1-inbetween"', f'name = "tiny"\npublish = "{tmp_path.as_posix()}/committed.pt"'))
+    run = ["train", str(config), "--root", str(lafan_folder), "--out", str(tmp_path / "run"), "--resume"]
+    assert main(run) == 2
+    err = capsys.readouterr().err
+    assert "last.pt does not exist nor does its committed best weights" in err and "Traceback" not in err
+    with pytest.warns(UserWarning, match="missing"):
+        assert main(run[:-1] + ["--steps", "2"]) == 0
+    (tmp_path / "run" / "last.pt").unlink()
+    with pytest.warns(UserWarning, match="missing"):
+        assert main(run) == 0
+    assert "resuming from the published best weights" in capsys.readouterr().out
+    assert torch.load(tmp_path / "run" / "last.pt", weights_only=True)["step"] == 4
+
+
 @pytest.mark.skipif(not LAFAN1_ROOT.is_dir(), reason=f"{LAFAN1_ROOT} (LaFAN1 BVH files) is absent")
 def test_real_test_takes_give_the_documented_windows():
     with pytest.warns(UserWarning, match="missing"):
