@@ -278,8 +278,15 @@ def test_rendering_follows_each_reset_to_its_new_scene(offscreen_gl):
     first = env.render()
     env.reset(seed=1)  # a new scene: the renderer of the old one must not draw the new data
     second = env.render()
+    fresh = gym.make(HANDOVER, render_mode="rgb_array")
+    fresh.reset(seed=1)
+    # A stale renderer (the old scene's model) draws the first scene again, or nothing: the frame after the
+    # reset must be the one a fresh environment draws for that seed (to one level of rasterisation rounding),
+    # and not the first one (2 % of its pixels differ).
     assert first.shape == second.shape == (240, 320, 3) and second.std() > 1.0
+    assert np.abs(second.astype(int) - fresh.render()).max() <= 1 and (first != second).mean() > 0.005
     env.close()
+    fresh.close()
 
 
 @pytest.mark.parametrize("env_id", [HANDOVER, TELEOP])

@@ -252,7 +252,10 @@ def test_a_checkpoint_on_another_skeleton_says_which_skeletons(tmp_path, capsys)
 def test_every_shipped_checkpoint_loads_through_the_guarded_reader():
     from unimask.checkpoints import shipped_checkpoints
 
-    for name in shipped_checkpoints():
+    names = shipped_checkpoints()
+    # The README's and the scenarios' defaults are among them: an empty or misplaced folder fails, not passes.
+    assert {"h36m-forecast", "h36m-world", "h36m-world-fast", "lafan1-inbetween"} <= set(names), names
+    for name in names:
         model, meta = load_checkpoint(name)
         expected = "lafan1" if name.startswith("lafan1") else "h36m"
         assert meta["skeleton"].name == expected and model.config.window == meta["window"]

@@ -95,7 +95,14 @@ def test_other_skeletons_and_channels():
     skeleton = cmu_skeleton()
     cfg = _small(channels=6)
     x, visible = _inputs(cfg, skeleton)
-    assert UniMaskM(cfg, skeleton)(x, visible).shape == (2, cfg.window, skeleton.num_predicted, 6)
+    model = UniMaskM(cfg, skeleton)
+    pred = model(x, visible)
+    assert pred.shape == (2, cfg.window, skeleton.num_predicted, 6) and torch.isfinite(pred).all()
+    # The output reads the input: a visible frame changed changes the prediction of the hidden ones.
+    moved = x.clone()
+    moved[:, 0] += 1.0
+    hidden = ~visible[0].all(dim=1)  # the forecast frames (and frame 0, one joint hidden)
+    assert not torch.allclose(model(moved, visible)[:, hidden], pred[:, hidden])
 
 
 @pytest.mark.parametrize("variant", ["default", "temporal_mlp_on_motion", "spatial_temporal_mlp", "linear_skip",

@@ -192,7 +192,22 @@ def test_scenario_values_give_a_scenario_or_a_config_error(work, tables, task):
     except ConfigError as err:
         assert str(path) in str(err) or str(err).startswith("[motion]")
         return
-    assert isinstance(scenario, Scenario)
+    # Accepted: the task was one of the two, and every value the document set is the scenario's, unchanged.
+    assert isinstance(scenario, Scenario) and scenario.scenario.task == task in ("teleop", "handover")
+    for section, table in tables.items():
+        _holds(getattr(scenario, section), table)
+
+
+def _holds(config, table: dict) -> None:
+    """Each key of ``table`` set on ``config`` (a dataclass) to its value: numbers equal, lists as sequences."""
+    for key, value in table.items():
+        got = getattr(config, key)
+        if isinstance(value, list):
+            assert [v for v in got] == value, (key, got, value)
+        elif isinstance(value, float) and math.isnan(value):
+            assert math.isnan(got), (key, got)
+        else:
+            assert got == value, (key, got, value)
 
 
 @FAST
@@ -225,6 +240,8 @@ def test_train_config_values_give_a_config_or_a_config_error(work, tables):
         assert str(path) in str(err)
         return
     assert isinstance(cfg, TrainConfig) and cfg.model.window == cfg.window
+    for section, table in tables.items():
+        _holds(cfg if section == "" else getattr(cfg, section), table)
 
 
 # --- StreamingPredictor -----------------------------------------------------------------------------------
