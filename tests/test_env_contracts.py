@@ -195,3 +195,49 @@ def test_a_sharded_workers_exception_reaches_the_caller_with_its_traceback():
     with pytest.raises(Exception, match=r"(?s)in a ShardedVectorEnv worker.*Traceback") as raised:
         gym.make_vec(TELEOP, num_envs=2, workers=2, vectorization_mode="vector_entry_point", predictor="no-such")
     assert "no-such" in str(raised.value)
+
+
+# --- the PPO example ----------------------------------------------------------------------------------------
+
+
+def _ppo_example():
+    import importlib.util
+
+    pytest.importorskip("stable_baselines3", reason="Stable-Baselines3 is not installed (pip install -e '.[rl]')")
+    path = Path(__file__).parents[1] / "docs" / "examples" / "train_ppo.py"
+    spec = importlib.util.spec_from_file_location("train_ppo", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_ppo_example_trains_and_writes_its_curve(tmp_path):
+    """A few seconds of docs/examples/train_ppo.py: PPO steps the environment, a row per rollout lands in
+    curve.csv (steps rising), and the agent and the plot are written."""
+    import csv
+
+    example = _ppo_example()
+    with threadpoolctl.threadpool_limits(1), _torch_threads_kept():
+        assert example.main(["--minutes", "0.01", "--envs", "1", "--out", str(tmp_path)]) == 0
+    rows = list(csv.DictReader((tmp_path / "curve.csv").open()))
+    steps = [int(r["env_steps"]) for r in rows]
+    assert steps and steps == sorted(steps) and steps[0] == 256
+    assert (tmp_path / "ppo.zip").stat().st_size > 0 and (tmp_path / "curve.png").is_file()
+
+
+def test_the_ppo_example_refuses_a_bad_budget_before_any_work(tmp_path, capsys):
+    example = _ppo_example()
+    with pytest.raises(SystemExit) as stop:
+        example.main(["--minutes", "0", "--out", str(tmp_path / "run")])
+    assert stop.value.code == 2 and "--minutes must be > 0" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+class _torch_threads_kept:
+    """The example sets one torch thread for its process; a test puts the count back."""
+
+    def __enter__(self):
+        self.threads = torch.get_num_threads()
+
+    def __exit__(self, *exc):
+        torch.set_num_threads(self.threads)
