@@ -33,8 +33,10 @@ GLOSSARY: dict[str, tuple[str, str]] = {
     "phase_s": ("time", "the seconds the robot's policy spent in each of its phases: where the time goes"),
     "hand_in_reach_s": ("time", "robot to human: when the true receiving hand first came within the robot's "
                                 "reach [s]"),
-    "setoff_s": ("time", "robot to human: when the robot first headed for the hand [s]"),
-    "setoff_delay_s": ("time", "robot to human: set-off minus hand-in-reach: negative, the robot anticipated [s]"),
+    "offered_s": ("time", "human to robot: when the true hand was first held out to the robot [s]"),
+    "setoff_s": ("time", "when the robot first left its waiting pose for the hand [s]"),
+    "setoff_delay_s": ("time", "set-off minus the moment the true hand was held out (human to robot) or came in "
+                               "reach (robot to human): negative, the robot anticipated [s]"),
     # safety
     "min_robot_human_distance_m": ("safety", "the smallest distance between any robot geom (the gripper "
                                              "included, which must meet the hand) and the human's body [m]"),

@@ -1,5 +1,6 @@
-"""Metrics of what the robot-to-human task uses: the forecast meeting point's error at the policy's decisions,
-the set-off delay after the true hand comes in reach, and starts abandoned (issue 31, item 4). The take is the
+"""Metrics of what the task uses: robot to human, the forecast meeting point's error at the policy's decisions,
+the set-off delay after the true hand comes in reach, and starts abandoned; human to robot, the set-off delay
+after the true hand is held out (issue 31, item 4). The take is the
 one tests/test_dynamic_handover.py writes in the dataset's format."""
 
 from __future__ import annotations
@@ -49,6 +50,24 @@ def test_a_start_abandoned_is_counted(giver_take, monkeypatch):  # noqa: F811
             break
         task.step()
     assert task.metrics()["abandoned_starts"] == 4  # on for calls 1-4, 10-14, 20-24, 30-34; off after each
+
+
+@pytest.mark.parametrize("predictor", ["oracle", "zero-velocity"])
+def test_human_to_robot_logs_when_the_robot_set_off_against_when_the_hand_was_held_out(predictor):
+    """The built-in reach of seed 0: the oracle's future shows the offer (the hand at rest, held out) within
+    its lookahead, so the robot sets off before the hand is held out; reacting sets off only once it sees
+    the hand held out (here 0.28 s after: its hidden joints held where last seen; noise can move it a control
+    step early)."""
+    from sim.scenario import build_task, load_scenario
+
+    scenario, _ = load_scenario("scenarios/handover.toml", {"predictor.name": predictor, "handover.timeout_s": 3.0})
+    metrics = _run(build_task(scenario, 0))
+    assert metrics["offered_s"] > 0.5  # the reach starts from the hands at the sides
+    assert metrics["setoff_delay_s"] == pytest.approx(metrics["setoff_s"] - metrics["offered_s"])
+    if predictor == "oracle":
+        assert metrics["setoff_delay_s"] < -0.5
+    else:
+        assert metrics["setoff_delay_s"] >= -0.04 - 1e-9
 
 
 def test_the_sweep_summary_and_report_show_where_the_time_goes(tmp_path):

@@ -259,6 +259,8 @@ class HandoverTask:
         self.contact_steps, self.first_contact = 0, None
         self._human_contact_count = 0
         self.min_hand_distance = np.inf
+        self.offered_true_s: float | None = None  # when the true hand was first offered
+        self.setoff_s: float | None = None  # when the policy first left "wait"
 
     def restart(self, clip: Clip, seed: int) -> bool:
         """Start episode ``seed`` on ``clip`` in this task's compiled scene, as a new ``HandoverTask`` with
@@ -429,6 +431,8 @@ class HandoverTask:
         self.replay.set_time(t)
         truth = self.replay.joint_positions_world()
         held_at = self.object_point(truth, self._joints)
+        if self.offered_true_s is None and self.offered(truth[list(self.skeleton.predicted)]):
+            self.offered_true_s = t
         if self.human_holds and self._touch_s == 0.0:  # once the robot grips, the human holds the object still
             self.data.mocap_pos[self._holder] = held_at
             self.data.mocap_quat[self._holder] = self._facing_robot(held_at)
@@ -458,6 +462,8 @@ class HandoverTask:
         target, quat, gripper = check_command(self.policy, self.policy(percept, ee), self.config.policy,
                                               self.step_index + 1, percept.t)
         self.phase_s[self.phase] = self.phase_s.get(self.phase, 0.0) + self.dt  # where the episode's time goes
+        if self.setoff_s is None and self.phase != "wait":
+            self.setoff_s = percept.t
         command = self.arm.solve(self.limit_speed(target), quat, gripper=gripper)
         self.ik_collision_steps += command.collision_engaged
         plan_ms = (time.perf_counter() - start) * 1e3

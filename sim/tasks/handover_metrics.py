@@ -72,6 +72,10 @@ def episode_metrics(task) -> dict:
         "release_time_s": _round(task.release_time),
         "min_gripper_hand_distance_m": _round(task.min_hand_distance if np.isfinite(task.min_hand_distance)
                                               else None),
+        # What prediction buys here: setting off before the hand is held out (negative delay: anticipated).
+        "offered_s": _round(task.offered_true_s), "setoff_s": _round(task.setoff_s),
+        "setoff_delay_s": _round(None if task.setoff_s is None or task.offered_true_s is None
+                                 else task.setoff_s - task.offered_true_s),
     }
 
 

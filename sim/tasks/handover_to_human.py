@@ -126,7 +126,7 @@ class HandoverToHumanTask(HandoverTask):
         self.hand_gripper_contact_steps = 0
         self.min_miss_distance = np.inf
         self._decisions: list[tuple[float, int, np.ndarray]] = []  # (t, forecast frame, forecast meeting point)
-        self._hand_in_reach_s = self._setoff_s = None
+        self._hand_in_reach_s = None
         self.abandoned_starts, self._last_phase = 0, "wait"
         self._hold_at_gripper()
         mujoco.mj_forward(self.model, self.data)
@@ -207,8 +207,6 @@ class HandoverToHumanTask(HandoverTask):
         if self._hand_in_reach_s is None and self._in_reach(self._hand_point):
             self._hand_in_reach_s = t
         phase = self.phase
-        if phase == "bring" and self._setoff_s is None:
-            self._setoff_s = t
         self.abandoned_starts += self._last_phase == "bring" and phase == "wait" and not self.taken
         self._last_phase = phase
         decision = getattr(self.policy, "decision", None)
@@ -226,11 +224,11 @@ class HandoverToHumanTask(HandoverTask):
             errors.append(float(np.linalg.norm(point - self.object_point(self.replay.joint_positions_world(),
                                                                            self._joints))))
         self.replay.set_time(now)
-        delay = (None if self._setoff_s is None or self._hand_in_reach_s is None
-                 else self._setoff_s - self._hand_in_reach_s)
+        delay = (None if self.setoff_s is None or self._hand_in_reach_s is None
+                 else self.setoff_s - self._hand_in_reach_s)
         return {"decisions": len(errors), "meeting_error_m": _round(np.mean(errors) if errors else None),
                 "meeting_error_at_setoff_m": _round(errors[0] if errors else None),
-                "hand_in_reach_s": _round(self._hand_in_reach_s), "setoff_s": _round(self._setoff_s),
+                "hand_in_reach_s": _round(self._hand_in_reach_s), "setoff_s": _round(self.setoff_s),
                 "setoff_delay_s": _round(delay), "abandoned_starts": self.abandoned_starts}
 
     def _apply_rules(self, t: float) -> None:
