@@ -63,7 +63,7 @@ def build_parser() -> CliParser:
     ca.add_argument("--out", type=Path, required=True, help="the calibrated checkpoint to write")
 
     tr = sub.add_parser("train", help="train a model from a TOML config")
-    tr.add_argument("config", type=Path, help="TOML file, e.g. configs/h36m-forecast.toml")
+    tr.add_argument("config", type=Path, help="TOML file, e.g. configs/h36m-world.toml")
     tr.add_argument("--out", type=Path, help="run folder (default: from the config)")
     tr.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     tr.add_argument("--device", choices=("cpu", "cuda"), default="cpu")

@@ -1,4 +1,4 @@
-"""The LaFAN1 Table 5 ablation as a markdown table, from the eval JSONs of configs/lafan1-ablation/*.toml.
+"""The LaFAN1 Table 5 ablation as a markdown table, from the eval JSONs of configs/experiments/lafan1-ablation/*.toml.
 
     python docs/tools/lafan1_ablation_table.py docs/results/lafan1_ablation_*.json
 
