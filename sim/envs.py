@@ -62,6 +62,7 @@ import threadpoolctl
 import torch
 from gymnasium import spaces
 
+from sim import offscreen
 from sim.tasks.handover import HandoverConfig, HandoverTask
 from sim.tasks.perception import PerceptionConfig
 from sim.tasks.teleop import TeleopConfig, TeleopTask
@@ -210,7 +211,7 @@ class _TestbedEnv(gym.Env):
             return None
         if self._renderer is None:
             try:
-                self._renderer = mujoco.Renderer(self.task.model, 240, 320)
+                self._renderer = offscreen.renderer(self.task.model, 240, 320)
             except Exception as exc:  # no OpenGL context: say what to do, once, instead of crashing later
                 self.render_mode = None
                 raise RuntimeError(f"rendering needs an OpenGL context and none could be made ({exc}); set "

@@ -122,12 +122,14 @@ class VideoWriter:
         import imageio.v2 as imageio
         import mujoco
 
+        from sim.offscreen import renderer as offscreen_renderer
+
         self._mujoco = mujoco
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmp = self.path.with_name(f".{self.path.stem}.tmp.mp4")
         self.model = model
-        self.renderer = mujoco.Renderer(model, height, width)
+        self.renderer = offscreen_renderer(model, height, width)
         self.camera = camera
         self.views = list(views)
         self._writer = imageio.get_writer(self._tmp, fps=fps, codec="libx264", quality=7, macro_block_size=8)

@@ -50,9 +50,11 @@ def offscreen_gl() -> None:
     """Skip when this machine cannot render offscreen (no EGL or OSMesa)."""
     import mujoco
 
+    from sim.offscreen import renderer
+
     model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
     try:
-        mujoco.Renderer(model, 16, 16).close()
+        renderer(model, 16, 16).close()
     except Exception as err:  # noqa: BLE001 - any GL failure means: no offscreen rendering here
         pytest.skip(f"no offscreen OpenGL (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {err}")
 
