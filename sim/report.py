@@ -13,6 +13,7 @@ import io
 import json
 import math
 import platform
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -39,6 +40,9 @@ def versions() -> dict[str, str]:
             found[name.replace("-", "_")] = version(name)
         except PackageNotFoundError:
             continue
+    torch = sys.modules.get("torch")
+    if torch is not None:  # the build too (+cpu, +cu130), which a CUDA wheel's metadata leaves out
+        found["torch"] = torch.__version__
     return found
 
 
