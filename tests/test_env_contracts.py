@@ -211,14 +211,17 @@ def _ppo_example():
     return module
 
 
-def test_the_ppo_example_trains_and_writes_its_curve(tmp_path):
-    """A few seconds of docs/examples/train_ppo.py: PPO steps the environment, a row per rollout lands in
-    curve.csv (steps rising), and the agent and the plot are written."""
+@pytest.mark.parametrize("warm_start", ["0", "1"])
+def test_the_ppo_example_trains_and_writes_its_curve(tmp_path, warm_start):
+    """A few seconds of docs/examples/train_ppo.py, from scratch and from one cloned expert episode: PPO
+    steps the environment, a row per rollout lands in curve.csv (steps rising), and the agent and the plot
+    are written."""
     import csv
 
     example = _ppo_example()
     with threadpoolctl.threadpool_limits(1), _torch_threads_kept():
-        assert example.main(["--minutes", "0.01", "--envs", "1", "--out", str(tmp_path)]) == 0
+        assert example.main(["--minutes", "0.01", "--envs", "1", "--warm-start", warm_start,
+                             "--out", str(tmp_path)]) == 0
     rows = list(csv.DictReader((tmp_path / "curve.csv").open()))
     steps = [int(r["env_steps"]) for r in rows]
     assert steps and steps == sorted(steps) and steps[0] == 256

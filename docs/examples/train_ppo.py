@@ -73,7 +73,46 @@ def plot_curve(rows: list[dict], out: Path) -> None:
     os.replace(out / "curve.png.tmp.png", out / "curve.png")
 
 
-def train(minutes: float, envs: int, vec: str, predictor: str, seed: int, out: Path) -> list[dict]:
+def expert_demonstrations(predictor: str, episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(observations, actions) of the testbed's own policy (``expert_action``) over ``episodes`` episodes."""
+    env = gym.make(ENV_ID, predictor=predictor, flatten=True)
+    observations, actions = [], []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + 10_000 + episode)  # seeds the agent's own episodes do not use
+        done = False
+        while not done:
+            action = env.unwrapped.expert_action()
+            observations.append(obs)
+            actions.append(action)
+            obs, _, terminated, truncated, _ = env.step(action)
+            done = terminated or truncated
+    env.close()
+    return np.array(observations, np.float32), np.array(actions, np.float32)
+
+
+def clone_behaviour(model, observations: np.ndarray, actions: np.ndarray, epochs: int = 20) -> float:
+    """Fit the PPO policy's mean action to the demonstrations (maximum likelihood, the action noise narrowed
+    so that the first rollouts act like the expert); returns the last epoch's mean squared error."""
+    policy = model.policy
+    obs, act = torch.as_tensor(observations), torch.as_tensor(actions)
+    optimiser = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(epochs):
+        losses = []
+        for batch in torch.randperm(len(obs), generator=generator).split(256):
+            mean = policy.get_distribution(obs[batch]).distribution.mean
+            loss = ((mean - act[batch]) ** 2).mean()
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            losses.append(loss.item())
+    with torch.no_grad():
+        policy.log_std.fill_(-1.5)  # sigma 0.22 of the action range: exploration that keeps a grasp
+    return float(np.mean(losses))
+
+
+def train(minutes: float, envs: int, vec: str, predictor: str, seed: int, out: Path,
+          warm_start: int = 0) -> list[dict]:
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -112,7 +151,16 @@ def train(minutes: float, envs: int, vec: str, predictor: str, seed: int, out: P
 
     factories = [make_env(predictor, seed + i) for i in range(envs)]
     vec_env = (SubprocVecEnv(factories, start_method="forkserver") if vec == "subproc" else DummyVecEnv(factories))
-    model = PPO("MlpPolicy", vec_env, n_steps=256, seed=seed, verbose=0, device="cpu")
+    if warm_start:  # a fine-tune of a cloned policy wants smaller steps than PPO's defaults from scratch
+        model = PPO("MlpPolicy", vec_env, n_steps=256, seed=seed, verbose=0, device="cpu", learning_rate=1e-4,
+                    clip_range=0.1, n_epochs=5)
+        start = time.perf_counter()
+        observations, actions = expert_demonstrations(predictor, warm_start, seed)
+        error = clone_behaviour(model, observations, actions)
+        print(f"behaviour cloned from {warm_start} expert episodes ({len(actions)} steps, mean squared error "
+              f"{error:.4f}) in {time.perf_counter() - start:.0f} s", flush=True)
+    else:
+        model = PPO("MlpPolicy", vec_env, n_steps=256, seed=seed, verbose=0, device="cpu")
     curve = Curve()
     model.learn(total_timesteps=10**9, callback=curve)
     model.save(out / "ppo.zip")
@@ -128,16 +176,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--predictor", default="zero-velocity", help="the environments' predictor")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/ppo"))
+    parser.add_argument("--warm-start", type=int, default=0, metavar="EPISODES",
+                        help="clone the testbed's own policy over this many episodes first (0: PPO from scratch)")
     args = parser.parse_args(argv)
-    if args.minutes <= 0 or args.envs < 1:
-        parser.error(f"--minutes must be > 0 and --envs >= 1, got {args.minutes} and {args.envs}")
+    if args.minutes <= 0 or args.envs < 1 or args.warm_start < 0:
+        parser.error(f"--minutes must be > 0, --envs >= 1 and --warm-start >= 0, got {args.minutes}, {args.envs} "
+                     f"and {args.warm_start}")
     try:
         import stable_baselines3  # noqa: F401
     except ImportError:
         parser.error("needs Stable-Baselines3: pip install -e '.[rl]'")
     torch.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = train(args.minutes, args.envs, args.vec, args.predictor, args.seed, args.out)
+    rows = train(args.minutes, args.envs, args.vec, args.predictor, args.seed, args.out, args.warm_start)
     plot_curve(rows, args.out)
     print(f"wrote {args.out / 'curve.csv'}, curve.png, ppo.zip")
     return 0
