@@ -272,7 +272,7 @@ def test_resume_from_the_command_line_takes_the_committed_weights_on_a_fresh_mac
     run = ["train", str(config), "--root", str(lafan_folder), "--out", str(tmp_path / "run"), "--resume"]
     assert main(run) == 2
     err = capsys.readouterr().err
-    assert "last.pt does not exist nor does its committed best weights" in err and "Traceback" not in err
+    assert "last.pt does not exist, nor do its committed best weights" in err and "Traceback" not in err
     with pytest.warns(UserWarning, match="missing"):
         assert main(run[:-1] + ["--steps", "2"]) == 0
     (tmp_path / "run" / "last.pt").unlink()

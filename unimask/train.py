@@ -377,7 +377,8 @@ def train_from_cli(args) -> None:
         except ValueError as err:
             raise ConfigError(f"{where}: {err}") from None
     if args.resume and not _resume_source_exists(cfg):
-        also = f" nor does its committed best weights {cfg.publish}" if cfg.publish and cfg.data.dataset == "lafan1" else ""
+        falls_back = cfg.publish and cfg.data.dataset == "lafan1"
+        also = f", nor do its committed best weights {cfg.publish}" if falls_back else ""
         raise FileNotFoundError(f"--resume: {cfg.out_dir / 'last.pt'} does not exist{also}")
     command = "unimask " + " ".join(sys.argv[1:]) if sys.argv and "unimask" in sys.argv[0] else ""
     summary = train(cfg, device=args.device, precision=args.precision, resume=args.resume, command=command,
