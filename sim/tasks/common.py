@@ -7,9 +7,8 @@ The perception chain is :mod:`sim.tasks.perception` (its configuration and the o
 
 from __future__ import annotations
 
-import numpy as np
-
 from unimask.baselines import BASELINES as _ALL_BASELINES
+from unimask.config import check_range
 
 __all__ = ["BASELINES", "ORACLE", "ORACLE_NOW", "ORACLES", "PREDICTOR_NAMES", "HORIZONS_MS", "check_ranges"]
 
@@ -26,11 +25,9 @@ HORIZONS_MS = (80, 160, 320, 400, 560, 1000)
 
 
 def check_ranges(config, ranges: dict[str, tuple[float, float, str]]) -> None:
-    """Raise ValueError naming the first field of ``config`` outside its range (lo, hi, unit); None = open."""
+    """:func:`unimask.config.check_range` (the one range check) for each field of ``config`` named in
+    ``ranges`` (lo, hi, unit; None = open), each value of a tuple field alone; the first failure raises."""
     for name, (lo, hi, unit) in ranges.items():
         value = getattr(config, name)
-        values = value if isinstance(value, tuple) else (value,)
-        for v in values:
-            if not (np.isfinite(v) and (lo is None or v >= lo) and (hi is None or v <= hi)):
-                bounds = f"{'-inf' if lo is None else lo} .. {'inf' if hi is None else hi}"
-                raise ValueError(f"{name} must be in {bounds} {unit}, got {value}")
+        for v in value if isinstance(value, tuple) else (value,):
+            check_range(name, v, lo, hi, unit)
