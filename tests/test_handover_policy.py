@@ -8,10 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_dynamic_handover import _receiver_task, giver_take  # noqa: F401 - giver_take is a fixture
 
 from sim.scenario import parse_scenario
 from sim.tasks.handover import HandoverConfig, HandoverTask
-from sim.tasks.handover_policy import HandoverPolicy, load_policy
+from sim.tasks.handover_policy import HandoverPolicy, TaskView, load_policy
 from sim.tasks.perception import PerceptionConfig
 from unimask.config import ConfigError
 from unimask.data.synthetic import reach_handover
@@ -52,6 +53,31 @@ def test_the_built_in_policy_is_the_default_and_the_task_reads_its_phase():
     assert task.metrics()["policy"] == "built-in"
     task.reset(0)  # a new episode resets the policy too
     assert task.phase == "wait"
+
+
+def test_a_policy_sees_the_task_through_a_read_only_view_that_names_what_it_may_read():
+    clip = reach_handover(seed=0)
+    task = HandoverTask(clip, clip.skeleton, PerceptionConfig(line_of_sight=False), "oracle",
+                        HandoverConfig(timeout_s=3.0))
+    view = task.policy.task
+    assert isinstance(view, TaskView) and view.config is task.config and view.dt == task.dt
+    assert np.array_equal(view.ready_position, task.ready_position)  # read through at each use
+    with pytest.raises(AttributeError, match=r"no '_object_true'; it reads config, control_hz, .*meeting_point"):
+        _ = view._object_true  # the truth: where the object really is
+    with pytest.raises(AttributeError, match="no 'replay'"):
+        _ = view.replay
+    with pytest.raises(AttributeError, match="read-only"):
+        view.hold_pose = None
+
+
+def test_the_robot_to_human_view_adds_the_receivers_side(giver_take):  # noqa: F811
+    from sim.tasks.handover_to_human import GivingView
+
+    task = _receiver_task(giver_take)
+    view = task.policy.task
+    assert isinstance(view, GivingView) and view.taken is False and callable(view.meeting_frame)
+    with pytest.raises(AttributeError, match="no '_hand_point'"):
+        _ = view._hand_point  # the receiving hand's true point
 
 
 def test_the_documented_example_policy_runs_from_the_command_line(tmp_path):

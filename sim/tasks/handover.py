@@ -54,7 +54,7 @@ from sim.tasks.handover_object import (
     robot_human_contacts,
     set_object_mass,
 )
-from sim.tasks.handover_policy import HandoverPolicy, check_command, load_policy
+from sim.tasks.handover_policy import HandoverPolicy, TaskView, check_command, load_policy
 from sim.tasks.perceiver import Percept, Sensed, make_perceiver
 from sim.tasks.perception import PerceptionConfig, build_perception
 from sim.tasks.scene import build_scene
@@ -126,6 +126,7 @@ class HandoverTask:
     """
 
     default_policy = HandoverPolicy  # the built-in policy, when [handover] policy is ""
+    view_class = TaskView  # what a policy reads of the task
     event_time = "time_to_handover"  # the censored time the sweep summarises: "<event_time>_s" per episode
     sweep_plot_keys = (("success_rate", "success_rate"), ("time_to_handover_rmst_s", "time_to_handover_rmst"),
                        ("forecast_mm.400_mean", "forecast_mm.400"))
@@ -184,7 +185,7 @@ class HandoverTask:
         self.lookahead_frames = max(1, round(config.lookahead_s * self.perceiver.fps))
         self.ghost_frames = self.lookahead_frames  # the video's prediction ghost: the far end of the plan
         self.seed = seed
-        self.policy = (load_policy(config.policy) if config.policy else self.default_policy)(self)
+        self.policy = (load_policy(config.policy) if config.policy else self.default_policy)(self.view_class(self))
         self.reset(seed)
 
     # -- scene --

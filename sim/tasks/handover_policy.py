@@ -1,6 +1,7 @@
 """The robot's side of a handover: a policy maps what the robot perceives to where its gripper goes.
 
-A policy is any class constructed with the task (``Policy(task)``) that has
+A policy is any class constructed with its view of the task (``Policy(task)``, ``task`` a
+:class:`TaskView`) that has
 
 - ``reset()``: called at the start of every episode;
 - ``__call__(percept, ee)`` → ``(target, quat, gripper)``: the gripper's target position (3,) [m, world],
@@ -11,11 +12,12 @@ A policy is any class constructed with the task (``Policy(task)``) that has
   ``PHASES`` lists the phases every episode reports, zero when unvisited).
 
 ``[handover] policy = "package.module:Class"`` runs one in a scenario (the built-in one by default). What a
-policy may read of the task, all public: ``task.config`` (:class:`HandoverConfig`), ``task.object_point``,
-``task.approach_rotation``, ``task.grasp_point``, ``task.offered``, ``task.meeting_point``, ``task.fingers_shut``,
-``task.fingers_on_object``, ``task.hold_pose`` (None until the human lets go), ``task.carry_target``,
-``task.ready_position``, ``task.predicted_hand`` (the hand's rows in a predicted pose). The truth (where
-the object really is) is not on that list: a policy that reads private task state cheats.
+policy may read of the task, :attr:`TaskView.READS`: ``task.config`` (:class:`HandoverConfig`),
+``task.control_hz``, ``task.dt``, ``task.object_point``, ``task.seen_object_point``, ``task.approach_rotation``,
+``task.grasp_point``, ``task.offered``, ``task.meeting_point``, ``task.fingers_shut``, ``task.fingers_on_object``,
+``task.hold_pose`` (None until the human lets go), ``task.carry_target``, ``task.ready_position``,
+``task.predicted_hand`` (the hand's rows in a predicted pose). The truth (where the object really is) is not
+on that list, and the view refuses anything else by name.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import numpy as np
 from sim.plugins import load_class
 from sim.tasks.perceiver import Percept
 
-__all__ = ["HandoverPolicy", "load_policy", "check_command", "rest_velocity"]
+__all__ = ["HandoverPolicy", "TaskView", "load_policy", "check_command", "rest_velocity"]
 
 GRIPPER_COMMANDS = ("open", "closed")
 
@@ -133,6 +135,28 @@ class HandoverPolicy:
         seen = self._seen[-(window + 1):]
         return len(seen) > window and bool(np.linalg.norm(rest_velocity(np.array(seen), self.task.dt))
                                            < self.task.config.rest_speed_mps)
+
+
+class TaskView:
+    """What a policy sees of its task: the names below, read through to the task at each use, and nothing
+    else. A policy is constructed with one (``Policy(view)``), so reading the truth (where the object
+    really is, the replayed human) or changing the task's state fails at once, naming what it may read."""
+
+    READS = ("config", "control_hz", "dt", "ready_position", "hold_pose", "carry_target", "predicted_hand",
+             "object_point", "seen_object_point", "approach_rotation", "grasp_point", "offered", "meeting_point",
+             "fingers_shut", "fingers_on_object")
+
+    def __init__(self, task) -> None:
+        object.__setattr__(self, "_task", task)
+
+    def __getattr__(self, name: str):
+        if name in type(self).READS:
+            return getattr(self._task, name)
+        raise AttributeError(f"a policy's view of the task has no {name!r}; it reads "
+                             f"{', '.join(type(self).READS)} (sim.tasks.handover_policy.{type(self).__name__})")
+
+    def __setattr__(self, name: str, value) -> None:
+        raise AttributeError(f"a policy's view of the task is read-only (setting {name!r})")
 
 
 class KeptTarget:

@@ -32,7 +32,7 @@ from sim.safety import subtree_geoms
 from sim.tasks.handover import HandoverTask
 from sim.tasks.handover_metrics import HandoverStep, _round, shared_metrics
 from sim.tasks.handover_object import robot_human_contacts
-from sim.tasks.handover_policy import KeptTarget
+from sim.tasks.handover_policy import KeptTarget, TaskView
 from sim.tasks.perceiver import Percept
 
 __all__ = ["GivingPolicy", "HandoverToHumanTask", "OUTCOMES_TO_HUMAN"]
@@ -97,6 +97,12 @@ class GivingPolicy:
         return reacting + self.commitment * (point - reacting)
 
 
+class GivingView(TaskView):
+    """What a robot-to-human policy reads: :class:`TaskView`'s names and the receiver's side of the task."""
+
+    READS = (*TaskView.READS, "taken", "meeting_frame", "hand_spread", "reacting_point")
+
+
 class HandoverToHumanTask(HandoverTask):
     """One robot-to-human handover at a time; the arguments are :class:`HandoverTask`'s, with the receiver's
     clip as ``clip`` (the built-in policy is :class:`GivingPolicy`; ``[handover] policy`` names your own)."""
@@ -106,6 +112,7 @@ class HandoverToHumanTask(HandoverTask):
                        ("forecast_mm.400_mean", "forecast_mm.400"))
 
     default_policy = GivingPolicy
+    view_class = GivingView
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
