@@ -7,9 +7,10 @@ Run it in any handover scenario (from the repository root):
 
 or put ``policy = "custom_policy:Policy"`` under ``[handover]``; sweep it against the built-in with
 ``--set 'sweep.grid={"handover.policy" = ["", "custom_policy:Policy"]}'``. The protocol
-(sim.tasks.handover_policy): ``Policy(task)``, ``reset()`` once per episode, ``__call__(percept, ee)`` once
-per control step returning (gripper target [m], quaternion (w, x, y, z), "open" | "closed"), and a ``phase``
-string for the records. The task limits the target's speed, solves the IK and applies the rules.
+(sim.tasks.handover_policy): ``Policy(task)`` (``task``: its read-only view), ``reset()`` once per episode,
+``__call__(percept, ee)`` once per control step returning (gripper target [m], quaternion (w, x, y, z),
+"open" | "closed"), and a ``phase`` string for the records. The task limits the target's speed, solves the
+IK and applies the rules.
 """
 
 import numpy as np
