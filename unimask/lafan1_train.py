@@ -233,13 +233,21 @@ def train_lafan1(cfg, *, device: str = "cpu", precision: str = "fp32", resume: b
                        f"{VAL_TRANSITIONS} frames); checkpoints in {out}"}
 
 
+def published_fallback(cfg) -> Path | None:
+    """The committed best weights (``publish``) that ``--resume`` takes when OUT/last.pt is gone, as on a
+    fresh clone; None when last.pt is there or nothing is published."""
+    if (cfg.out_dir / "last.pt").exists() or not cfg.publish or not Path(cfg.publish).exists():
+        return None
+    return Path(cfg.publish)
+
+
 def _resume_source(cfg, device: str) -> tuple[Path, dict]:
-    """OUT/last.pt (weights, optimiser, history) when it exists, else the committed best weights
-    (``publish``), which a fresh machine has after a clone."""
+    """OUT/last.pt (weights, optimiser, history) when it exists, else :func:`published_fallback`."""
     last = cfg.out_dir / "last.pt"
-    if last.exists() or not cfg.publish or not Path(cfg.publish).exists():
+    published = published_fallback(cfg)
+    if published is None:
         return read_checkpoint(last, require=RESUME_KEYS, device=device)
-    path, state = read_checkpoint(cfg.publish, require=("model", "step", "best_val", "history"), device=device)
+    path, state = read_checkpoint(published, require=("model", "step", "best_val", "history"), device=device)
     print(f"{last}: not found; resuming from the published best weights {path} (step {state['step']}), "
           "with a fresh optimiser state")
     return path, state

@@ -335,13 +335,6 @@ def _moving_average(model: UniMaskM, decay: float) -> torch.optim.swa_utils.Aver
     return swa.AveragedModel(model, multi_avg_fn=swa.get_ema_multi_avg_fn(decay), use_buffers=True)
 
 
-def _resume_source_exists(cfg: TrainConfig) -> bool:
-    """OUT/last.pt is there or, for a LaFAN1 run (the one engine that falls back), its committed best weights."""
-    if (cfg.out_dir / "last.pt").is_file():
-        return True
-    return cfg.data.dataset == "lafan1" and bool(cfg.publish) and Path(cfg.publish).is_file()
-
-
 def train_from_cli(args) -> None:
     cfg = load_train_config(args.config)
     overrides = {}
@@ -376,10 +369,13 @@ def train_from_cli(args) -> None:
             split_files(Path(cfg.data.handover_root).expanduser(), "train")
         except ValueError as err:
             raise ConfigError(f"{where}: {err}") from None
-    if args.resume and not _resume_source_exists(cfg):
-        falls_back = cfg.publish and cfg.data.dataset == "lafan1"
-        also = f", nor do its committed best weights {cfg.publish}" if falls_back else ""
-        raise FileNotFoundError(f"--resume: {cfg.out_dir / 'last.pt'} does not exist{also}")
+    if args.resume and not (cfg.out_dir / "last.pt").is_file():
+        from unimask.lafan1_train import published_fallback  # the one engine that falls back
+
+        lafan1 = cfg.data.dataset == "lafan1"
+        if not (lafan1 and published_fallback(cfg)):
+            also = f", nor do its committed best weights {cfg.publish}" if lafan1 and cfg.publish else ""
+            raise FileNotFoundError(f"--resume: {cfg.out_dir / 'last.pt'} does not exist{also}")
     command = "unimask " + " ".join(sys.argv[1:]) if sys.argv and "unimask" in sys.argv[0] else ""
     summary = train(cfg, device=args.device, precision=args.precision, resume=args.resume, command=command,
                     until=args.until)
