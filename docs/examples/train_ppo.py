@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import os
 import time
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import numpy as np
 import torch
 
 import sim  # noqa: F401 - registers the environments
+from unimask.fileio import atomic_write
 
 ENV_ID = "sim:unimask_sim/Handover-v0"
 COLUMNS = ("env_steps", "wall_s", "episodes", "mean_return", "success_rate", "mean_length")
@@ -44,13 +44,13 @@ def make_env(predictor: str, seed: int):
 
 
 def write_curve(rows: list[dict], out: Path) -> None:
-    """OUT/curve.csv, through a temporary file and a rename (a stop never leaves half a file)."""
-    tmp = out / "curve.csv.tmp"
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, out / "curve.csv")
+    """OUT/curve.csv, atomically (a stop never leaves half a file)."""
+    def write(tmp: Path) -> None:
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+    atomic_write(out / "curve.csv", write)
 
 
 def plot_curve(rows: list[dict], out: Path) -> None:
@@ -69,8 +69,7 @@ def plot_curve(rows: list[dict], out: Path) -> None:
     bottom.set_xlabel("wall time [min]")
     top.set_title("PPO on Handover-v0 (episodes ended in each rollout)")
     fig.tight_layout()
-    fig.savefig(out / "curve.png.tmp.png", dpi=100)
-    os.replace(out / "curve.png.tmp.png", out / "curve.png")
+    atomic_write(out / "curve.png", lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
 
 
 def expert_demonstrations(predictor: str, episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -151,16 +150,15 @@ def train(minutes: float, envs: int, vec: str, predictor: str, seed: int, out: P
 
     factories = [make_env(predictor, seed + i) for i in range(envs)]
     vec_env = (SubprocVecEnv(factories, start_method="forkserver") if vec == "subproc" else DummyVecEnv(factories))
-    if warm_start:  # a fine-tune of a cloned policy wants smaller steps than PPO's defaults from scratch
-        model = PPO("MlpPolicy", vec_env, n_steps=256, seed=seed, verbose=0, device="cpu", learning_rate=1e-4,
-                    clip_range=0.1, n_epochs=5)
+    # A fine-tune of a cloned policy wants smaller steps than PPO's defaults from scratch.
+    fine_tune = {"learning_rate": 1e-4, "clip_range": 0.1, "n_epochs": 5} if warm_start else {}
+    model = PPO("MlpPolicy", vec_env, n_steps=256, seed=seed, verbose=0, device="cpu", **fine_tune)
+    if warm_start:
         start = time.perf_counter()
         observations, actions = expert_demonstrations(predictor, warm_start, seed)
         error = clone_behaviour(model, observations, actions)
         print(f"behaviour cloned from {warm_start} expert episodes ({len(actions)} steps, mean squared error "
               f"{error:.4f}) in {time.perf_counter() - start:.0f} s", flush=True)
-    else:
-        model = PPO("MlpPolicy", vec_env, n_steps=256, seed=seed, verbose=0, device="cpu")
     curve = Curve()
     model.learn(total_timesteps=10**9, callback=curve)
     model.save(out / "ppo.zip")
