@@ -143,7 +143,7 @@ class HandoverTask:
         self.dt = 1.0 / control_hz
         side = config.hand.capitalize()
         self._joints = {name: skeleton.index(name) for name in (f"{side}Hand", f"{side[0]}_Wrist_End")}
-        predicted = list(skeleton.predicted)
+        predicted = self._predicted_rows = list(skeleton.predicted)  # a full pose's rows of a predicted one
         self._predicted_joints = {name: predicted.index(j) for name, j in self._joints.items()}
         self.object_shape, self.object_mass_kg = config.draw_object(seed)
         # The human is built on the clip's tree (its own bone lengths); the predictor sees ``skeleton``'s joints.
@@ -432,7 +432,7 @@ class HandoverTask:
         self.replay.set_time(t)
         truth = self.replay.joint_positions_world()
         held_at = self.object_point(truth, self._joints)
-        if self.offered_true_s is None and self.offered(truth[list(self.skeleton.predicted)]):
+        if self.offered_true_s is None and self.offered(truth[self._predicted_rows]):
             self.offered_true_s = t
         if self.human_holds and self._touch_s == 0.0:  # once the robot grips, the human holds the object still
             self.data.mocap_pos[self._holder] = held_at
