@@ -209,8 +209,9 @@ class HandoverToHumanTask(HandoverTask):
 
     def _track_decisions(self, t: float) -> None:
         """What the policy decided and when, for the metrics of what the task uses: when the true hand came in
-        reach, when the robot set off ("bring"), starts abandoned (back to "wait" before the transfer), and
-        each new target's forecast meeting point (a policy that exposes ``decision``, as the built-in)."""
+        reach, starts abandoned (back to "wait" before the transfer), and each new target's forecast meeting
+        point (a policy that exposes ``decision``, as the built-in). The set-off is the base task's
+        ``setoff_s``, recorded in :meth:`HandoverTask.step` for both directions."""
         if self._hand_in_reach_s is None and self._in_reach(self._hand_point):
             self._hand_in_reach_s = t
         phase = self.phase
